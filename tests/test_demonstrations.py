@@ -66,7 +66,9 @@ def test_ground_truth_is_stored_compactly(tmp_path, demo_set):
     meta = json.loads((tmp_path / "set" / "meta.json").read_text())
     assert meta["version"] == 1
     assert meta["demos"][1]["fields"]["mixture_weights"] == {
-        "dtype": "float32", "shape": [2], "broadcast": True
+        "dtype": "float32",
+        "shape": [2],
+        "broadcast": True,
     }
 
 
@@ -82,7 +84,10 @@ def test_save_refuses_to_overwrite_and_is_atomic(tmp_path, demo_set):
 def test_record_from_env():
     env = make_env("InvertedPendulum", num_envs=2, seed=0)
     demos = DemonstrationSet.record(
-        env, [None, None], repeats=3, horizon=25,
+        env,
+        [None, None],
+        repeats=3,
+        horizon=25,
         ground_truth=[{"strategy": 0}, {"mixture_weights": [0.5, 0.5]}],
     )
     assert len(demos) == 2 and demos.env_name == "InvertedPendulum"
@@ -113,8 +118,10 @@ def test_append_validates_and_changes_nothing(demo_set):
         (lambda td: td.set("action", torch.ones(3, 7, 1, dtype=torch.int64)), "floating"),
         (lambda td: td.set("strategy", torch.full((3, 7), -1)), "strategy ids"),
         (lambda td: td.set("mixture_weights", torch.full((3, 7, 2), 0.6)), "sum to 1"),
-        (lambda td: td.set("mixture_weights", torch.tensor([1.5, -0.5]).expand(3, 7, 2)),
-         r"\[0, 1\]"),
+        (
+            lambda td: td.set("mixture_weights", torch.tensor([1.5, -0.5]).expand(3, 7, 2)),
+            r"\[0, 1\]",
+        ),
         (lambda td: td.set(("next", "observation"), torch.zeros(3, 7, 3)), "observation dim"),
     ],
 )
@@ -218,4 +225,3 @@ def test_extra_tensor_is_refused(saved):
 def test_env_dims_checked_on_load(saved):
     with pytest.raises(DemonstrationFormatError, match="does not match the env's 8"):
         DemonstrationSet.load(saved, env="LunarLanderContinuous")
-

@@ -139,7 +139,9 @@ def test_batched_auto_reset_is_per_env():
     assert steps.max().item() <= 60
 
 
-@pytest.mark.parametrize("name", ["InvertedPendulum", "LunarLanderContinuous", "dmc/cartpole-swingup"])
+@pytest.mark.parametrize(
+    "name", ["InvertedPendulum", "LunarLanderContinuous", "dmc/cartpole-swingup"]
+)
 def test_seeding_is_reproducible(name):
     def run(seed):
         env = make_env(name, num_envs=3, seed=seed)

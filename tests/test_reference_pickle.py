@@ -30,12 +30,15 @@ def test_reads_reference_format(tmp_path, protocol):
     recs = reference_records()
     f = tmp_path / "skills.pkl"
     f.write_bytes(pickle.dumps(recs, protocol=protocol))
-    demos = import_reference_pickle(f, horizon=10, repeats=3, env_name="LunarLanderContinuous",
-                                    strategy_from_index=True)
+    demos = import_reference_pickle(
+        f, horizon=10, repeats=3, env_name="LunarLanderContinuous", strategy_from_index=True
+    )
     assert len(demos) == 3 and demos.horizon == 10 and demos.env_name == "LunarLanderContinuous"
     d = demos[1]
     assert d.shape == (3, 10)
-    np.testing.assert_array_equal(d["observation"].numpy(), recs[1]["observations"].reshape(3, 10, 8))
+    np.testing.assert_array_equal(
+        d["observation"].numpy(), recs[1]["observations"].reshape(3, 10, 8)
+    )
     np.testing.assert_array_equal(d["action"].numpy(), recs[1]["actions"][:, 0].reshape(3, 10, 2))
     # next state: shifted within a trajectory, zeros at the end (the reference's padding)
     torch.testing.assert_close(d["next", "observation"][:, :-1], d["observation"][:, 1:])
@@ -49,7 +52,7 @@ def test_repeat_last_and_unsqueezed_actions(tmp_path):
     f.write_bytes(pickle.dumps(reference_records(n=1, squeeze_axis=False)))
     d = import_reference_pickle(f, horizon=10, repeats=3, last_next_observation="repeat")[0]
     torch.testing.assert_close(d["next", "observation"][:, -1], d["observation"][:, -1])
-    assert "strategy" not in d.keys()
+    assert "strategy" not in d
 
 
 def test_round_trips_through_our_format(tmp_path):
@@ -81,8 +84,9 @@ def test_malicious_pickle_is_refused_without_running(tmp_path):
     assert not marker.exists()
 
 
-@pytest.mark.parametrize("target", [("builtins", "eval"), ("subprocess", "Popen"),
-                                    ("numpy", "load")])
+@pytest.mark.parametrize(
+    "target", [("builtins", "eval"), ("subprocess", "Popen"), ("numpy", "load")]
+)
 def test_other_globals_refused(tmp_path, target):
     # a hand-written GLOBAL opcode stream: c<module>\n<name>\n ... that would be called
     payload = f"c{target[0]}\n{target[1]}\n(S'1'\ntR.".encode()

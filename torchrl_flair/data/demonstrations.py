@@ -76,7 +76,9 @@ def _jsonable(obj: Any, where: str) -> Any:
     try:
         json.dumps(obj, allow_nan=False)
     except (TypeError, ValueError) as err:
-        raise TypeError(f"{where} must be JSON-serialisable (plain types, finite floats): {err}")
+        raise TypeError(
+            f"{where} must be JSON-serialisable (plain types, finite floats): {err}"
+        ) from None
     return obj
 
 
@@ -192,10 +194,11 @@ class DemonstrationSet(Sequence[TensorDictBase]):
 
     def equals(self, other: DemonstrationSet) -> bool:
         """Exact equality of every tensor, the metadata and the per-demo info."""
-        if (
-            len(self) != len(other)
-            or (self.env_name, self.horizon, self.metadata, self.info)
-            != (other.env_name, other.horizon, other.metadata, other.info)
+        if len(self) != len(other) or (self.env_name, self.horizon, self.metadata, self.info) != (
+            other.env_name,
+            other.horizon,
+            other.metadata,
+            other.info,
         ):
             return False
         for a, b in zip(self, other, strict=True):
@@ -230,8 +233,10 @@ class DemonstrationSet(Sequence[TensorDictBase]):
             for key in sorted(demo.keys(True, True), key=key_name):
                 value = demo.get(key)
                 if value.dtype not in _DTYPE_NAMES:
-                    raise TypeError(f"demonstration {i}: field {key_name(key)!r} has "
-                                    f"unsupported dtype {value.dtype}")
+                    raise TypeError(
+                        f"demonstration {i}: field {key_name(key)!r} has "
+                        f"unsupported dtype {value.dtype}"
+                    )
                 broadcast = key in GROUND_TRUTH_KEYS and _is_constant(value, demo.batch_dims)
                 stored = value.reshape(-1, *value.shape[2:])[0] if broadcast else value
                 tensors[f"{i}/{key_name(key)}"] = stored.detach().cpu().contiguous()
@@ -294,7 +299,9 @@ class DemonstrationSet(Sequence[TensorDictBase]):
         meta_path, tensor_path = path / META_FILE, path / TENSOR_FILE
         for f in (meta_path, tensor_path):
             if not f.is_file():
-                raise DemonstrationFormatError(f"{path}: not a demonstration set ({f.name} missing)")
+                raise DemonstrationFormatError(
+                    f"{path}: not a demonstration set ({f.name} missing)"
+                )
         try:
             meta = json.loads(meta_path.read_text())
         except (UnicodeDecodeError, json.JSONDecodeError) as err:
@@ -430,27 +437,39 @@ def _check_meta(meta: Any, where: Path) -> None:
     if not isinstance(version, int) or isinstance(version, bool):
         raise bad("field 'version' must be an int")
     if version > FORMAT_VERSION:
-        raise bad(f"format version {version} is newer than this torchrl_flair reads "
-                  f"({FORMAT_VERSION}); upgrade torchrl_flair")
+        raise bad(
+            f"format version {version} is newer than this torchrl_flair reads "
+            f"({FORMAT_VERSION}); upgrade torchrl_flair"
+        )
     if version < 1:
         raise bad(f"unknown format version {version}")
-    for field, types in (("env", (str, type(None))), ("horizon", (int, type(None))),
-                         ("metadata", dict), ("demos", list)):
+    for field, types in (
+        ("env", (str, type(None))),
+        ("horizon", (int, type(None))),
+        ("metadata", dict),
+        ("demos", list),
+    ):
         if field not in meta or not isinstance(meta[field], types):
             raise bad(f"field {field!r} missing or of the wrong type")
     for i, d in enumerate(meta["demos"]):
         if not isinstance(d, dict):
             raise bad(f"demos[{i}] must be an object")
         bs = d.get("batch_size")
-        if (not isinstance(bs, list) or len(bs) != 2
-                or not all(isinstance(x, int) and x >= 1 for x in bs)):
+        if (
+            not isinstance(bs, list)
+            or len(bs) != 2
+            or not all(isinstance(x, int) and x >= 1 for x in bs)
+        ):
             raise bad(f"demos[{i}].batch_size must be [R, T] with R, T >= 1")
         if not isinstance(d.get("info", {}), dict) or not isinstance(d.get("fields"), dict):
             raise bad(f"demos[{i}] needs objects 'info' and 'fields'")
         d.setdefault("info", {})
         for name, f in d["fields"].items():
-            if (not isinstance(f, dict) or f.get("dtype") not in _DTYPES
-                    or not isinstance(f.get("shape"), list)):
+            if (
+                not isinstance(f, dict)
+                or f.get("dtype") not in _DTYPES
+                or not isinstance(f.get("shape"), list)
+            ):
                 raise bad(f"demos[{i}].fields[{name!r}] needs a known 'dtype' and a 'shape'")
             n = math.prod(f["shape"]) if f["shape"] else 1
             if n < 0:

@@ -23,7 +23,12 @@ from tensordict import TensorDict
 from torchrl_flair.data.demonstrations import DemonstrationSet
 from torchrl_flair.data.validation import DemonstrationFormatError
 
-__all__ = ["RefusedGlobalError", "RestrictedUnpickler", "import_reference_pickle", "restricted_load"]
+__all__ = [
+    "RefusedGlobalError",
+    "RestrictedUnpickler",
+    "import_reference_pickle",
+    "restricted_load",
+]
 
 
 def _allowed_globals() -> dict[tuple[str, str], Any]:
@@ -42,8 +47,17 @@ def _allowed_globals() -> dict[tuple[str, str], Any]:
         allowed[(f"{mod}.numeric", "_frombuffer")] = nu._frombuffer
     allowed[("numpy", "ndarray")] = np.ndarray
     allowed[("numpy", "dtype")] = np.dtype
-    for name in ("float16", "float32", "float64", "int8", "int16", "int32", "int64", "uint8",
-                 "bool_"):
+    for name in (
+        "float16",
+        "float32",
+        "float64",
+        "int8",
+        "int16",
+        "int32",
+        "int64",
+        "uint8",
+        "bool_",
+    ):
         allowed[("numpy", name)] = getattr(np, name)
     allowed[("collections", "OrderedDict")] = __import__("collections").OrderedDict
     return allowed
@@ -79,11 +93,13 @@ def restricted_load(data: bytes) -> Any:
 
 def _as_array(value: Any, where: str) -> np.ndarray:
     if not isinstance(value, np.ndarray):
-        raise DemonstrationFormatError(f"{where}: expected a numpy array, got "
-                                       f"{type(value).__name__}")
+        raise DemonstrationFormatError(
+            f"{where}: expected a numpy array, got {type(value).__name__}"
+        )
     if value.dtype.kind not in "fiu":
-        raise DemonstrationFormatError(f"{where}: expected a numeric array, got dtype "
-                                       f"{value.dtype}")
+        raise DemonstrationFormatError(
+            f"{where}: expected a numeric array, got dtype {value.dtype}"
+        )
     return value
 
 
@@ -128,8 +144,9 @@ def import_reference_pickle(
     """
     path = Path(path)
     if last_next_observation not in ("zeros", "repeat"):
-        raise ValueError("last_next_observation must be 'zeros' or 'repeat', got "
-                         f"{last_next_observation!r}")
+        raise ValueError(
+            f"last_next_observation must be 'zeros' or 'repeat', got {last_next_observation!r}"
+        )
     if int(horizon) < 1 or int(repeats) < 1:
         raise ValueError(f"horizon and repeats must be >= 1, got {horizon}, {repeats}")
     horizon, repeats = int(horizon), int(repeats)
@@ -167,8 +184,9 @@ def import_reference_pickle(
         act = _reshape(act, n, repeats, horizon, f"{where}: field 'actions'")
         obs_t = torch.as_tensor(obs, dtype=torch.float32)
         act_t = torch.as_tensor(act, dtype=torch.float32)
-        last = torch.zeros_like(obs_t[:, -1:]) if last_next_observation == "zeros" \
-            else obs_t[:, -1:]
+        last = (
+            torch.zeros_like(obs_t[:, -1:]) if last_next_observation == "zeros" else obs_t[:, -1:]
+        )
         done = torch.zeros(repeats, horizon, 1, dtype=torch.bool)
         done[:, -1] = True
         demo = TensorDict(

@@ -100,8 +100,11 @@ def validate_demonstration(
     keys = set(demo.keys(include_nested=True, leaves_only=True))
     for key in REQUIRED_KEYS:
         if key not in keys:
-            raise _fail(source, key, "missing (required keys: "
-                        f"{', '.join(key_name(k) for k in REQUIRED_KEYS)})")
+            raise _fail(
+                source,
+                key,
+                f"missing (required keys: {', '.join(key_name(k) for k in REQUIRED_KEYS)})",
+            )
     for key in (*REQUIRED_KEYS, *OPTIONAL_KEYS, *GROUND_TRUTH_KEYS):
         if key not in keys:
             continue
@@ -121,16 +124,22 @@ def validate_demonstration(
                 raise _fail(source, key, f"contains NaN or inf (first at index {bad})")
         elif key == "strategy":
             if value.dtype != torch.int64 or value.shape != torch.Size([r, t]):
-                raise _fail(source, key, f"must be int64 of shape [{r}, {t}], got "
-                            f"{value.dtype} {list(value.shape)}")
+                raise _fail(
+                    source,
+                    key,
+                    f"must be int64 of shape [{r}, {t}], got {value.dtype} {list(value.shape)}",
+                )
             if (value < 0).any():
                 raise _fail(source, key, "strategy ids must be >= 0")
         elif key == "mixture_weights":
             _check_weights(value, source, r, t, num_strategies)
     d = demo.get("observation").shape[-1]
     if demo.get(("next", "observation")).shape[-1] != d:
-        raise _fail(source, ("next", "observation"),
-                    f"dim {demo.get(('next', 'observation')).shape[-1]} != observation dim {d}")
+        raise _fail(
+            source,
+            ("next", "observation"),
+            f"dim {demo.get(('next', 'observation')).shape[-1]} != observation dim {d}",
+        )
     if ("next", "reward") in keys and demo.get(("next", "reward")).shape[-1] != 1:
         raise _fail(source, ("next", "reward"), "last dim must be 1")
     if obs_dim is not None and d != obs_dim:
@@ -145,8 +154,9 @@ def _check_weights(
 ) -> None:
     key = "mixture_weights"
     if not w.is_floating_point() or w.ndim != 3 or tuple(w.shape[:2]) != (r, t):
-        raise _fail(source, key, f"must be float of shape [{r}, {t}, M], got "
-                    f"{w.dtype} {list(w.shape)}")
+        raise _fail(
+            source, key, f"must be float of shape [{r}, {t}, M], got {w.dtype} {list(w.shape)}"
+        )
     if num_strategies is not None and w.shape[-1] != num_strategies:
         raise _fail(source, key, f"has {w.shape[-1]} strategies, expected {num_strategies}")
     if not torch.isfinite(w).all():
@@ -156,4 +166,3 @@ def _check_weights(
     err = (w.sum(-1) - 1).abs().max().item()
     if err > _SIMPLEX_TOL:
         raise _fail(source, key, f"weights must sum to 1 (±{_SIMPLEX_TOL}), off by {err:.3g}")
-

@@ -106,7 +106,7 @@ class BatchedSimEnv(EnvBase):
     # -- EnvBase API -------------------------------------------------------------------------
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None
-        if tensordict is not None and "_reset" in tensordict.keys():
+        if tensordict is not None and "_reset" in tensordict:
             mask = tensordict.get("_reset").reshape(-1).cpu().numpy()
             if mask.all():
                 mask = None

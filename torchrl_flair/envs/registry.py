@@ -135,7 +135,11 @@ def _lookup(name: str) -> EnvInfo:
         domain, task = name[4:].split("-", 1)
         if (domain, task) in suite.ALL_TASKS:
             return EnvInfo(
-                name, 1000, ("reference",), "reference", f"dm-control {domain}/{task}",
+                name,
+                1000,
+                ("reference",),
+                "reference",
+                f"dm-control {domain}/{task}",
                 _dmc(domain, task),
             )
     close = difflib.get_close_matches(name, list(_REGISTRY), n=3)
@@ -208,9 +212,7 @@ def make_env(
     protocol = overrides.pop("protocol", info.default_protocol)
     batched = overrides.pop("batched", None)
     if protocol not in info.protocols:
-        raise ValueError(
-            f"env {name!r} supports protocols {info.protocols}, got {protocol!r}"
-        )
+        raise ValueError(f"env {name!r} supports protocols {info.protocols}, got {protocol!r}")
     sim = info.make_sim(num_envs, **overrides)
     env = BatchedSimEnv(
         sim, horizon=horizon, protocol=protocol, name=name, device=device, batched=batched

@@ -1,0 +1,41 @@
+"""Shared helpers for the benchmark scripts: machine info and a median-of-repeats timer."""
+
+from __future__ import annotations
+
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+
+
+def machine_info() -> str:
+    import torch
+
+    try:
+        commit = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=False
+        ).stdout.strip()
+    except OSError:
+        commit = "?"
+    cpu = platform.processor() or platform.machine()
+    return (
+        f"{platform.node()} | {cpu} | {os.cpu_count()} cores | python {platform.python_version()}"
+        f" | torch {torch.__version__} ({torch.get_num_threads()} threads) | commit {commit}"
+    )
+
+
+def command_line() -> str:
+    return " ".join([os.path.relpath(sys.executable), *sys.argv])
+
+
+def rate(fn: Callable[[], int], *, repeats: int = 3, min_time: float = 0.0) -> float:
+    """Median over ``repeats`` of ``items / seconds`` where ``fn()`` returns items processed."""
+    rates = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        n = fn()
+        rates.append(n / (time.perf_counter() - start))
+    return statistics.median(rates)

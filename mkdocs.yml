@@ -1,0 +1,36 @@
+site_name: torchrl_flair
+site_description: FLAIR (Fast Lifelong Adaptive Inverse RL from Demonstrations) on TorchRL
+repo_name: torchrl_flair
+docs_dir: docs
+theme:
+  name: material
+  features:
+    - content.code.copy
+    - navigation.sections
+markdown_extensions:
+  - admonition
+  - pymdownx.superfences
+  - pymdownx.arithmatex:
+      generic: true
+  - toc:
+      permalink: true
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          options:
+            docstring_style: google
+            show_source: false
+            show_root_heading: true
+            heading_level: 3
+nav:
+  - Home: index.md
+  - Getting started: getting-started.md
+  - Architecture: architecture.md
+  - Environments: envs.md
+  - Demonstrations: demonstrations.md
+  - Concepts: concepts/index.md
+  - API reference: api.md
+  - Benchmarks: benchmarks.md
+  - Changelog: changelog.md
