@@ -6,6 +6,7 @@ STAMP := $(VENV)/.setup-done
 export OMP_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 export RL_WARNINGS ?= 0
+export NO_MKDOCS_2_WARNING ?= 1
 
 .PHONY: setup run test test-slow lint format docs bench clean
 
