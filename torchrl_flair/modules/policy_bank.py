@@ -146,8 +146,17 @@ class PolicyBank(nn.Module):
             value = nn.Parameter(empty, requires_grad=t.requires_grad) if is_param else empty
             _set_tensor(stacked, name, value, parameter=is_param)
         self.stacked = stacked
+        # (name, owner submodule, leaf name, is_param): the owners never change, only the tensors
+        # they hold, so stacked_tensors() needs no module traversal (it runs at every step).
+        self._slots = [
+            (name, *self._owner(name), name in self._param_names) for name in self._signature
+        ]
         for p in prototypes:
             self.add(p)
+
+    def _owner(self, name: str) -> tuple[nn.Module, str]:
+        owner_name, _, leaf = name.rpartition(".")
+        return (self.stacked.get_submodule(owner_name) if owner_name else self.stacked), leaf
 
     # ------------------------------------------------------------------ structure
     def __len__(self) -> int:
@@ -156,11 +165,15 @@ class PolicyBank(nn.Module):
     @property
     def num_prototypes(self) -> int:
         """M, the number of prototypes in the bank."""
-        return next(iter(self.stacked_tensors().values())).shape[0]
+        _, owner, leaf, is_param = self._slots[0]
+        return (owner._parameters if is_param else owner._buffers)[leaf].shape[0]
 
     def stacked_tensors(self) -> dict[str, Tensor]:
         """The stacked parameters and buffers, ``{name: Tensor[M, *shape]}`` (no copies)."""
-        return _tensors(self.stacked)
+        return {
+            name: (owner._parameters if is_param else owner._buffers)[leaf]
+            for name, owner, leaf, is_param in self._slots
+        }
 
     def check_compatible(self, prototype: nn.Module) -> None:
         """Raises ``ValueError`` unless ``prototype`` can live in this bank.
@@ -283,21 +296,11 @@ class PolicyBank(nn.Module):
             raise ValueError(
                 f"state_dict has no consistent '{_PREFIX}*' tensors (leading dims {sorted(sizes)})"
             )
-        bank = cls(template=template, backend=backend)
-        bank._resize(sizes.pop())
+        # M copies of the template, then the saved values: non-persistent buffers (absent from
+        # state dicts) keep the template's values rather than uninitialised memory
+        bank = cls([template] * sizes.pop(), template=template, backend=backend)
         bank.load_state_dict(state_dict, strict=strict)
         return bank
-
-    @torch.no_grad()
-    def _resize(self, num: int) -> None:
-        """Sets M to ``num`` with uninitialised new slots (only for :meth:`from_state_dict`)."""
-        for name, old in self.stacked_tensors().items():
-            value = old.new_zeros((num, *old.shape[1:]))
-            value[: min(num, old.shape[0])] = old[:num]
-            is_param = name in self._param_names
-            if is_param:
-                value = nn.Parameter(value, requires_grad=old.requires_grad)
-            _set_tensor(self.stacked, name, value, parameter=is_param)
 
     # ------------------------------------------------------------------ evaluation
     def forward(self, observation: Tensor) -> tuple[Tensor, Tensor]:

@@ -27,6 +27,7 @@ defines it with batched matrix products, which is faster than ``vmap`` for small
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 
@@ -37,7 +38,7 @@ __all__ = ["GaussianMLPPrototype"]
 
 
 class GaussianMLPPrototype(nn.Module):
-    """The reference's strategy policy: garage's ``GaussianMLPPolicy`` (``FLAIR_REFERENCE.md`` §2.1).
+    """The reference's strategy policy, garage's ``GaussianMLPPolicy`` (reference §2.1).
 
     A tanh MLP gives the mean; the log standard deviation is a learned, state-independent vector
     (garage's ``"exp"`` parameterisation), floored at ``log(min_std)``. Weights use Glorot-uniform
@@ -87,7 +88,7 @@ class GaussianMLPPrototype(nn.Module):
         self.min_log_std = math.log(min_std)
         sizes = (self.obs_dim, *hidden, self.act_dim)
         layers: list[nn.Module] = []
-        for i, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:])):
+        for i, (n_in, n_out) in enumerate(itertools.pairwise(sizes)):
             linear = nn.Linear(n_in, n_out)
             nn.init.xavier_uniform_(linear.weight)
             nn.init.zeros_(linear.bias)
