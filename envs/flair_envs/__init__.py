@@ -4,8 +4,9 @@ Importing this package registers its gymnasium ids (``flair_envs/InvertedPendulu
 its torchrl_flair registry entries.
 """
 
+from flair_envs import experts
 from flair_envs.inverted_pendulum import InvertedPendulumReferenceEnv, register_gymnasium
 
 register_gymnasium()
 
-__all__ = ["InvertedPendulumReferenceEnv", "register_gymnasium"]
+__all__ = ["InvertedPendulumReferenceEnv", "experts", "register_gymnasium"]

@@ -1,0 +1,353 @@
+"""The state-only AIRL discriminator ``D = exp f / (exp f + π(a|s))``.
+
+Reference: ``AIRLMultiStyleDynamic`` / ``airl_state.AIRL`` (FLAIR_REFERENCE.md §2.2, §2.10):
+
+* ``f(s, s') = r(s) + γ_d · V(s') − V(s)`` with ``γ_d = 1.0``;
+* ``logit = f − log π(a|s)``, so ``sigmoid(logit) = exp f / (exp f + π(a|s))``;
+* the next observation of a path's last step is padded with **zeros**.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase, dispatch
+from tensordict.utils import NestedKey
+from torch import nn
+
+from torchrl_flair.modules.rewards import (
+    REWARD_KEY,
+    HeadBank,
+    MultiStrategyReward,
+    StateRewardNet,
+    check_finite,
+    check_observation,
+    make_state_mlp,
+    require_key,
+)
+
+__all__ = ["TERMINAL_NEXT_VALUE", "AIRLDiscriminator"]
+
+TERMINAL_NEXT_VALUE = ("zero_obs", "zero_value", "bootstrap")
+
+
+class AIRLDiscriminator(TensorDictModuleBase):
+    """State-only AIRL discriminator on a :class:`StateRewardNet` or :class:`MultiStrategyReward`.
+
+    For a transition ``(s, a, s')`` with the policy's ``log π(a|s)``:
+
+    .. math::
+
+        f(s, s') = r(s) + γ_d V(s') − V(s), \\qquad
+        \\mathrm{logit} = f − \\log π(a|s), \\qquad D = σ(\\mathrm{logit}).
+
+    With a :class:`MultiStrategyReward`, ``r(s)`` is ``R_task(s) + R_m(s)`` (MSRD phase) or
+    ``R_m(s)`` alone (``include_task=False``: a new strategy's AIRL), and there is one value head
+    ``V_m`` per strategy (a :class:`HeadBank`, grown with :meth:`add_strategy`). The strategy m is
+    an argument or is read from ``strategy_key`` (a scalar or one index per sample).
+
+    How ``V(s')`` is taken on the last step of a path (``done_key`` true) is explicit:
+
+    * ``"zero_obs"`` (reference): ``V(0)``, the value of an all-zeros next observation;
+    * ``"zero_value"``: ``V(s') = 0``;
+    * ``"bootstrap"``: ``V(s')`` of the real next observation (``done_key`` is not read).
+
+    Use ``done_key=("next", "terminated")`` to treat truncation as non-terminal.
+
+    Args:
+        reward: the reward part ``r(s)``.
+        value: the shaping net ``V``. For a :class:`StateRewardNet` reward, any module
+            ``obs [..., d] -> [..., 1]``; for a :class:`MultiStrategyReward`, a :class:`HeadBank`
+            with one head per strategy. ``None`` builds one like the reward (reference: 2×32 ReLU).
+
+    Keyword Args:
+        gamma: the discriminator discount ``γ_d`` (reference 1.0; it is not the RL discount).
+        terminal_next_value: ``"zero_obs"``, ``"zero_value"`` or ``"bootstrap"``, see above.
+        include_task: default for :meth:`forward`: add the task reward (multi-strategy only).
+        observation_key: state ``s``.
+        next_observation_key: next state ``s'``.
+        done_key: marks a path's last step.
+        log_prob_key: ``log π(a|s)`` (TorchRL 0.15's default ``"action_log_prob"``), shape batch or
+            batch + ``[1]``; it must be the log-density of the whole action (summed over dims).
+        strategy_key: int key with the strategy index (multi-strategy only).
+        logit_key: where :meth:`forward` writes the logit.
+        reward_key: where :meth:`forward` writes ``r(s)``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_flair.modules.rewards import StateRewardNet
+        >>> disc = AIRLDiscriminator(StateRewardNet(3))
+        >>> td = TensorDict(
+        ...     {
+        ...         "observation": torch.randn(8, 3),
+        ...         "action_log_prob": torch.randn(8),
+        ...         ("next", "observation"): torch.randn(8, 3),
+        ...         ("next", "done"): torch.zeros(8, 1, dtype=torch.bool),
+        ...     },
+        ...     batch_size=[8],
+        ... )
+        >>> disc(td)["airl_logit"].shape
+        torch.Size([8, 1])
+    """
+
+    def __init__(
+        self,
+        reward: StateRewardNet | MultiStrategyReward,
+        value: nn.Module | None = None,
+        *,
+        gamma: float = 1.0,
+        terminal_next_value: Literal["zero_obs", "zero_value", "bootstrap"] = "zero_obs",
+        include_task: bool = True,
+        observation_key: NestedKey = "observation",
+        next_observation_key: NestedKey = ("next", "observation"),
+        done_key: NestedKey = ("next", "done"),
+        log_prob_key: NestedKey = "action_log_prob",
+        strategy_key: NestedKey = "strategy",
+        logit_key: NestedKey = "airl_logit",
+        reward_key: NestedKey = "airl_reward",
+    ) -> None:
+        super().__init__()
+        if not isinstance(reward, (StateRewardNet, MultiStrategyReward)):
+            raise TypeError(
+                f"reward must be a StateRewardNet or a MultiStrategyReward, got {type(reward)}"
+            )
+        if terminal_next_value not in TERMINAL_NEXT_VALUE:
+            raise ValueError(
+                f"terminal_next_value must be one of {TERMINAL_NEXT_VALUE}, got "
+                f"{terminal_next_value!r}"
+            )
+        gamma = float(gamma)
+        if not 0.0 <= gamma <= 1.0:
+            raise ValueError(f"gamma must be in [0, 1], got {gamma}")
+        self.reward = reward
+        self.multi_strategy = isinstance(reward, MultiStrategyReward)
+        if value is None:
+            if self.multi_strategy:
+                value = HeadBank(
+                    reward.in_features,
+                    reward.num_strategies,
+                    num_cells=reward.num_cells,
+                    activation_class=reward.activation_class,
+                )
+            else:
+                value = make_state_mlp(
+                    reward.in_features, reward.num_cells, reward.activation_class
+                )
+        elif self.multi_strategy and not isinstance(value, HeadBank):
+            raise TypeError("with a MultiStrategyReward, value must be a HeadBank (one head each)")
+        self.value = value
+        self.in_features = reward.in_features
+        self.gamma = gamma
+        self.terminal_next_value = terminal_next_value
+        self.include_task = bool(include_task)
+        self.observation_key = observation_key
+        self.next_observation_key = next_observation_key
+        self.done_key = done_key
+        self.log_prob_key = log_prob_key
+        self.strategy_key = strategy_key
+        self.logit_key = logit_key
+        self.reward_key = reward_key
+        in_keys = [observation_key, next_observation_key, log_prob_key]
+        if terminal_next_value != "bootstrap":
+            in_keys.append(done_key)
+        if self.multi_strategy:
+            in_keys.append(strategy_key)
+        self.in_keys = in_keys
+        self.out_keys = [logit_key, reward_key]
+
+    # ------------------------------------------------------------------------------------------
+    # Strategies and parameter groups
+    # ------------------------------------------------------------------------------------------
+    @property
+    def num_strategies(self) -> int:
+        """Strategies (heads) of a multi-strategy discriminator; 1 for a single reward."""
+        return self.reward.num_strategies if self.multi_strategy else 1
+
+    def add_strategy(self) -> int:
+        """Adds a strategy reward head and its value head; returns the new index."""
+        if not self.multi_strategy:
+            raise TypeError("add_strategy needs a MultiStrategyReward")
+        index = self.reward.add_strategy()
+        while self.value.num_heads < self.reward.num_strategies:
+            self.value.add_head()
+        return index
+
+    def strategy_parameters(self, strategy: int = 0) -> list[nn.Parameter]:
+        """``R_m`` and ``V_m``, the reference's per-step Adam ``var_list`` (all, for one net)."""
+        if not self.multi_strategy:
+            return list(self.reward.parameters()) + list(self.value.parameters())
+        return self.reward.strategy_parameters(strategy) + self.value.head_parameters(strategy)
+
+    def task_parameters(self) -> list[nn.Parameter]:
+        """The task head ``R_task`` (multi-strategy only)."""
+        if not self.multi_strategy:
+            raise TypeError("a StateRewardNet discriminator has no task head")
+        return self.reward.task_parameters()
+
+    # ------------------------------------------------------------------------------------------
+    # Computation
+    # ------------------------------------------------------------------------------------------
+    def _strategy_index(
+        self, tensordict: TensorDictBase, strategy: int | torch.Tensor | None
+    ) -> int | torch.Tensor:
+        if strategy is None:
+            strategy = require_key(tensordict, self.strategy_key, type(self).__name__)
+        if isinstance(strategy, torch.Tensor):
+            if strategy.ndim and strategy.shape[-1] == 1:
+                strategy = strategy.squeeze(-1)
+            if strategy.numel() == 1:
+                strategy = int(strategy.reshape(()))
+        if self.value.num_heads != self.reward.num_strategies:
+            raise ValueError(
+                f"the reward has {self.reward.num_strategies} strategy heads but the value bank "
+                f"has {self.value.num_heads}: grow both with AIRLDiscriminator.add_strategy()"
+            )
+        return strategy
+
+    def _batch_entry(
+        self, tensordict: TensorDictBase, key: NestedKey, batch_shape: torch.Size
+    ) -> torch.Tensor:
+        """Reads a per-transition scalar (log-prob or done) as ``[*batch, 1]``."""
+        value = require_key(tensordict, key, type(self).__name__)
+        if value.shape == batch_shape:
+            value = value.unsqueeze(-1)
+        elif value.shape != (*batch_shape, 1):
+            hint = ""
+            if key == self.log_prob_key and value.shape[:-1] == batch_shape:
+                hint = (
+                    " (it looks per action dim: sum it over the action dims, e.g. use an "
+                    "Independent / IndependentNormal distribution)"
+                )
+            raise ValueError(
+                f"{key!r} must have shape {list(batch_shape)} or {[*batch_shape, 1]}, got "
+                f"{list(value.shape)}{hint}"
+            )
+        return value
+
+    def terms(
+        self,
+        tensordict: TensorDictBase,
+        *,
+        strategy: int | torch.Tensor | None = None,
+        include_task: bool | None = None,
+    ) -> dict[str, torch.Tensor]:
+        """Computes every term of the discriminator for a batch of transitions.
+
+        Args:
+            tensordict: transitions with the observation, next observation, log-prob, done
+                (unless ``"bootstrap"``) and, for a multi-strategy reward without ``strategy``,
+                the strategy key. Any batch shape.
+
+        Keyword Args:
+            strategy: strategy index (int, or an integer tensor per sample); multi-strategy only.
+            include_task: override the constructor's ``include_task``.
+
+        Returns:
+            A dict of ``[*batch, 1]`` tensors: ``logit``, ``f``, ``reward`` (the ``r(s)`` in
+            ``f``), ``strategy_reward`` (``R_m(s)``; ``r(s)`` for a single net), ``value``,
+            ``next_value`` and, when the task head is part of ``r``, ``task_reward``.
+
+        Raises:
+            KeyError: a required key is missing (the message names it).
+            ValueError: wrong shapes or dtypes, non-finite values, a bad strategy index.
+        """
+        include_task = self.include_task if include_task is None else include_task
+        obs = require_key(tensordict, self.observation_key, type(self).__name__)
+        check_observation(obs, self.observation_key, self.in_features)
+        next_obs = require_key(tensordict, self.next_observation_key, type(self).__name__)
+        check_observation(next_obs, self.next_observation_key, self.in_features)
+        if next_obs.shape != obs.shape:
+            raise ValueError(
+                f"{self.next_observation_key!r} has shape {list(next_obs.shape)} but "
+                f"{self.observation_key!r} has {list(obs.shape)}"
+            )
+        batch_shape = obs.shape[:-1]
+        log_prob = self._batch_entry(tensordict, self.log_prob_key, batch_shape)
+        if not log_prob.is_floating_point():
+            raise ValueError(f"{self.log_prob_key!r} must be floating point, got {log_prob.dtype}")
+        try:
+            check_finite(log_prob, self.log_prob_key)
+        except ValueError as err:
+            raise ValueError(
+                f"{err} — log π(a|s) must be finite (a TanhNormal at the action bounds gives -inf)"
+            ) from err
+        done = None
+        if self.terminal_next_value != "bootstrap":
+            done = self._batch_entry(tensordict, self.done_key, batch_shape)
+            if done.dtype != torch.bool:
+                raise ValueError(f"{self.done_key!r} must be a bool tensor, got {done.dtype}")
+            if self.terminal_next_value == "zero_obs":
+                next_obs = torch.where(done, torch.zeros_like(next_obs), next_obs)
+
+        out: dict[str, torch.Tensor] = {}
+        both = torch.stack([obs, next_obs])  # one value forward for V(s) and V(s')
+        if self.multi_strategy:
+            index = self._strategy_index(tensordict, strategy)
+            strategy_reward = self.reward.strategy_rewards(obs, index)
+            reward = strategy_reward
+            if include_task:
+                out["task_reward"] = self.reward.task(obs)
+                reward = reward + out["task_reward"]
+            values = self.value(both, index)
+        else:
+            if strategy is not None:
+                raise ValueError("a single-reward (StateRewardNet) discriminator takes no strategy")
+            strategy_reward = reward = self.reward.reward(obs)
+            values = self.value(both)
+        value, next_value = values.unbind(0)
+        if done is not None and self.terminal_next_value == "zero_value":
+            next_value = torch.where(done, torch.zeros_like(next_value), next_value)
+        f = reward + self.gamma * next_value - value
+        out.update(
+            logit=f - log_prob.to(f.dtype),
+            f=f,
+            reward=reward,
+            strategy_reward=strategy_reward,
+            value=value,
+            next_value=next_value,
+        )
+        return out
+
+    @dispatch(auto_batch_size=False)
+    def forward(
+        self, tensordict: TensorDictBase, strategy: int | torch.Tensor | None = None
+    ) -> TensorDictBase:
+        """Writes the logit and ``r(s)`` (both ``[..., 1]``) in place and returns the tensordict."""
+        terms = self.terms(tensordict, strategy=strategy)
+        tensordict.set(self.logit_key, terms["logit"])
+        tensordict.set(self.reward_key, terms["reward"])
+        return tensordict
+
+    def write_reward(
+        self,
+        tensordict: TensorDictBase,
+        strategy: int | torch.Tensor | None = None,
+        *,
+        include_task: bool | None = None,
+        key: NestedKey = REWARD_KEY,
+    ) -> TensorDictBase:
+        """Writes the generator's reward ``r(s_t)`` (no gradient) at ``key``, in place.
+
+        The reference optimises the policy on the raw reward net ``r(s)`` of the current state
+        (``score_discrim=False``), not on ``log D − log(1 − D)``; only ``observation`` is read.
+
+        Args:
+            tensordict: a rollout with the observation key.
+            strategy: the strategy (multi-strategy); ``None`` reads ``strategy_key``.
+
+        Keyword Args:
+            include_task: override the constructor's ``include_task``.
+            key: where to write (default ``("next", "reward")``).
+
+        Returns:
+            ``tensordict``.
+        """
+        if not self.multi_strategy:
+            return self.reward.write_reward(tensordict, key=key)
+        include_task = self.include_task if include_task is None else include_task
+        if strategy is None:
+            strategy = require_key(tensordict, self.strategy_key, "write_reward")
+        return self.reward.write_reward(tensordict, strategy, include_task=include_task, key=key)
