@@ -2,7 +2,6 @@
 MixturePolicy and likelihoods."""
 
 from torchrl_flair.modules.discriminator import AIRLDiscriminator
-
 from torchrl_flair.modules.likelihood import (
     LOG_PROB_FLOOR,
     REFERENCE_FIXED_SCALE,
