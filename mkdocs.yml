@@ -30,7 +30,14 @@ nav:
   - Architecture: architecture.md
   - Environments: envs.md
   - Demonstrations: demonstrations.md
-  - Concepts: concepts/index.md
+  - Concepts:
+      - concepts/index.md
+      - Rewards and losses: concepts/rewards_and_losses.md
+      - Policy bank and MixturePolicy: concepts/mixture_policy.md
+      - Scripted experts: concepts/experts.md
+      - AIRL training: concepts/airl_training.md
+  - Tutorials:
+      - AIRLLoss in your own TorchRL pipeline: tutorials/airl_in_torchrl.md
   - API reference: api.md
   - Benchmarks: benchmarks.md
   - Changelog: changelog.md

@@ -1,0 +1,123 @@
+"""AIRL recipe: learn one demonstrator's policy and reward (hydra config in config/airl/).
+
+Examples:
+    python recipes/airl.py --help
+    python recipes/airl.py                                  # InvertedPendulum
+    python recipes/airl.py --config-name lunar_lander airl.iterations=50
+    python recipes/airl.py demo.path=path/to/set demo.index=2 seed=1
+
+Outputs in ``out_dir``: ``checkpoint.pt`` (atomic, resumable), ``tb/`` (tensorboard),
+``policy.safetensors`` and ``reward.safetensors`` (weights), ``result.json`` (figures).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("RL_WARNINGS", "0")
+os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+
+def load_demo(cfg: DictConfig):
+    """The demonstration named by ``cfg.demo``: from a set on disk, or recorded from an expert."""
+    import torch
+
+    from torchrl_flair.data import DemonstrationSet
+    from torchrl_flair.envs import make_env
+
+    if cfg.demo.path:
+        demos = DemonstrationSet.load(cfg.demo.path, env=cfg.env)
+        if not 0 <= int(cfg.demo.index) < len(demos):
+            raise IndexError(f"demo.index={cfg.demo.index} but the set has {len(demos)} demos")
+        return demos[int(cfg.demo.index)], {"path": str(cfg.demo.path), "index": cfg.demo.index}
+    from flair_envs.experts import STYLE_FACTORIES, expert_actor
+
+    if cfg.env not in STYLE_FACTORIES:
+        raise ValueError(
+            f"no scripted experts for {cfg.env!r}; give demo.path "
+            f"(experts exist for {sorted(STYLE_FACTORIES)})"
+        )
+    experts = STYLE_FACTORIES[cfg.env]()
+    style = int(cfg.demo.expert_style)
+    if not 0 <= style < len(experts):
+        raise IndexError(f"demo.expert_style={style} but {cfg.env} has {len(experts)} styles")
+    torch.manual_seed(int(cfg.demo.seed))
+    env = make_env(
+        cfg.env, num_envs=int(cfg.demo.repeats), seed=int(cfg.demo.seed), protocol="reference"
+    )
+    demos = DemonstrationSet.record(
+        env, [expert_actor(experts[style])], repeats=int(cfg.demo.repeats)
+    )
+    return demos[0], {"expert_style": style, "expert": getattr(experts[style], "name", "")}
+
+
+def run(cfg: DictConfig) -> dict:
+    """Trains (or resumes) and returns the figures written to ``result.json``."""
+    import torch
+    from safetensors.torch import save_file
+
+    from torchrl_flair.training import AIRLConfig, AIRLTrainer
+
+    torch.set_num_threads(int(cfg.threads))
+    out = Path(cfg.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    demo, demo_info = load_demo(cfg)
+    airl_cfg = AIRLConfig.from_dict(OmegaConf.to_container(cfg.airl, resolve=True))
+    ckpt = out / "checkpoint.pt"
+    kwargs = dict(log_dir=out / "tb", checkpoint_path=ckpt, progress=bool(cfg.progress))
+    if cfg.resume and ckpt.exists():
+        trainer = AIRLTrainer.load(ckpt, demo, **kwargs)
+        print(f"[airl] resumed from {ckpt} at iteration {trainer.iteration}", file=sys.stderr)
+    else:
+        trainer = AIRLTrainer(demo, cfg.env, airl_cfg, seed=int(cfg.seed), **kwargs)
+    result = trainer.train()
+    save_file(
+        {k: v.contiguous() for k, v in result.policy.state_dict().items()},
+        str(out / "policy.safetensors"),
+    )
+    save_file(
+        {k: v.contiguous() for k, v in result.reward.state_dict().items()},
+        str(out / "reward.safetensors"),
+    )
+    expert_return = (
+        float(demo["next", "reward"].sum((-2, -1)).mean())
+        if ("next", "reward") in demo.keys(True)
+        else None
+    )
+    summary = {
+        "env": cfg.env,
+        "seed": int(cfg.seed),
+        "demo": demo_info,
+        "iterations": trainer.iteration,
+        "env_steps": trainer.env_steps,
+        "seconds_this_run": result.seconds,
+        "demo_kl_floor": trainer.kl_floor,
+        "demo_return": expert_return,
+        "final": result.history[-1] if result.history else None,
+        "best": result.best,
+        "history": result.history,
+    }
+    (out / "result.json").write_text(json.dumps(summary, indent=1))
+    best = summary["best"] or summary["final"] or {}
+    print(
+        f"[airl] {cfg.env} seed {cfg.seed}: {trainer.env_steps} env steps; policy of "
+        f"iteration {best.get('iteration')}: KL {best.get('kl', float('nan')):.3f} "
+        f"(demo floor {trainer.kl_floor}), return {best.get('env_return', float('nan')):.1f} "
+        f"(demo {expert_return}) -> {out}"
+    )
+    return summary
+
+
+@hydra.main(version_base=None, config_path="config/airl", config_name="inverted_pendulum")
+def main(cfg: DictConfig) -> None:
+    run(cfg)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,176 @@
+"""AIRLTrainer and PPOGenerator: smoke, determinism, exact resume, bad input; the recipe."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from torchrl_flair.data import DemonstrationFormatError, DemonstrationSet
+from torchrl_flair.envs import make_env
+from torchrl_flair.modules import GaussianMLPPrototype
+from torchrl_flair.training import (
+    AIRLConfig,
+    AIRLTrainer,
+    CheckpointError,
+    PPOConfig,
+    PPOGenerator,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def demo():
+    from flair_envs.experts import expert_actor, inverted_pendulum_styles
+
+    torch.manual_seed(0)
+    env = make_env("InvertedPendulum", num_envs=3, seed=1)
+    actor = expert_actor(inverted_pendulum_styles(2)[1])
+    return DemonstrationSet.record(env, [actor], repeats=3, horizon=40)[0]
+
+
+def tiny_config(**kw):
+    base = dict(
+        iterations=2,
+        eval_every=1,
+        eval_episodes=2,
+        checkpoint_every=1,
+        disc_steps=2,
+        fusion_capacity=500,
+        ppo=PPOConfig(num_envs=2, epochs=2, minibatch_size=40),
+    )
+    base.update(kw)
+    return AIRLConfig(**base)
+
+
+def params(module):
+    return torch.cat([p.detach().reshape(-1) for p in module.parameters()])
+
+
+def test_smoke(demo, tmp_path):
+    trainer = AIRLTrainer(
+        demo, "InvertedPendulum", tiny_config(), seed=0, log_dir=tmp_path / "tb", progress=False
+    )
+    result = trainer.train()
+    assert trainer.iteration == 2 and result.env_steps == 2 * 2 * 40
+    assert len(result.history) == 2
+    h = result.history[-1]
+    assert set(h) >= {"iteration", "env_steps", "kl", "env_return", "disc_acc"}
+    assert torch.isfinite(torch.tensor(h["kl"]))
+    assert trainer.kl_floor is not None
+    assert any((tmp_path / "tb").rglob("events.out.tfevents.*"))
+
+
+def test_same_seed_same_result_other_seed_differs(demo):
+    a = AIRLTrainer(demo, "InvertedPendulum", tiny_config(), seed=3, progress=False).train()
+    b = AIRLTrainer(demo, "InvertedPendulum", tiny_config(), seed=3, progress=False).train()
+    c = AIRLTrainer(demo, "InvertedPendulum", tiny_config(), seed=4, progress=False).train()
+    assert torch.equal(params(a.policy), params(b.policy))
+    assert torch.equal(params(a.reward), params(b.reward))
+    assert a.history == b.history
+    assert not torch.equal(params(a.policy), params(c.policy))
+
+
+def test_resume_is_exact(demo, tmp_path):
+    cfg = tiny_config(iterations=4, eval_every=2)
+    straight = AIRLTrainer(demo, "InvertedPendulum", cfg, seed=5, progress=False).train()
+    ckpt = tmp_path / "ckpt.pt"
+    first = AIRLTrainer(demo, "InvertedPendulum", cfg, seed=5, checkpoint_path=ckpt, progress=False)
+    first.train(iterations=2)
+    del first
+    resumed = AIRLTrainer.load(ckpt, demo, progress=False)
+    assert resumed.iteration == 2
+    out = resumed.train()
+    assert torch.equal(params(out.policy), params(straight.policy))
+    assert torch.equal(params(out.reward), params(straight.reward))
+    assert out.history == straight.history
+
+
+def test_corrupt_checkpoint(demo, tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"garbage")
+    with pytest.raises(CheckpointError, match="corrupt"):
+        AIRLTrainer.load(bad, demo)
+    with pytest.raises(CheckpointError, match="no checkpoint"):
+        AIRLTrainer.load(tmp_path / "missing.pt", demo)
+    trainer = AIRLTrainer(
+        demo,
+        "InvertedPendulum",
+        tiny_config(iterations=1),
+        progress=False,
+        checkpoint_path=tmp_path / "ok.pt",
+    )
+    trainer.train()
+    data = (tmp_path / "ok.pt").read_bytes()
+    (tmp_path / "trunc.pt").write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError):
+        AIRLTrainer.load(tmp_path / "trunc.pt", demo)
+
+
+def test_bad_inputs(demo):
+    with pytest.raises(DemonstrationFormatError, match="env's 8"):
+        AIRLTrainer(demo, "LunarLanderContinuous", tiny_config(), progress=False)
+    with pytest.raises(ValueError, match="iterations"):
+        AIRLConfig(iterations=0)
+    with pytest.raises(ValueError, match="unknown AIRLConfig keys"):
+        AIRLConfig.from_dict({"iterationz": 3})
+    with pytest.raises(ValueError, match="unknown PPOConfig keys"):
+        AIRLConfig.from_dict({"ppo": {"lr": 1e-3, "bogus": 1}})
+
+
+def test_generator_reward_shape_checked():
+    env = make_env("InvertedPendulum", num_envs=2, seed=0, horizon=10)
+    gen = PPOGenerator(env, GaussianMLPPrototype(4, 1), PPOConfig(num_envs=2, epochs=1))
+    batch = gen.collect()
+    assert batch.shape == (2, 10)
+    with pytest.raises(ValueError, match="reward_fn returned shape"):
+        gen.update(batch, reward_fn=lambda td: torch.zeros(2, 10))
+    stats = gen.update(batch, reward_fn=lambda td: torch.zeros(2, 10, 1))
+    assert stats["learned_reward_mean"] == 0.0
+
+
+def test_recipe_smoke(tmp_path):
+    sys.path.insert(0, str(ROOT / "recipes"))
+    try:
+        import airl as recipe
+    finally:
+        sys.path.pop(0)
+    cfg = OmegaConf.load(ROOT / "recipes/config/airl/inverted_pendulum.yaml")
+    cfg.out_dir = str(tmp_path / "run")
+    cfg.progress = False
+    cfg.airl.iterations = 1
+    cfg.airl.train_horizon = 30
+    cfg.airl.ppo.num_envs = 2
+    cfg.airl.ppo.epochs = 1
+    cfg.airl.eval_episodes = 2
+    cfg.demo.repeats = 2
+    summary = recipe.run(cfg)
+    assert summary["iterations"] == 1 and summary["final"] is not None
+    for name in ("checkpoint.pt", "policy.safetensors", "reward.safetensors", "result.json"):
+        assert (tmp_path / "run" / name).exists()
+    # a second run resumes (nothing left to do) instead of starting over
+    again = recipe.run(cfg)
+    assert again["iterations"] == 1 and again["env_steps"] == summary["env_steps"]
+
+
+def test_recipe_help_lists_knobs():
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "recipes/airl.py"), "--help"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
+    for knob in ("airl:", "iterations", "train_horizon", "ppo:", "demo:"):
+        assert knob in out.stdout
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "recipes/airl.py"), "--help", "--config-name", "lunar_lander"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
+    assert "LunarLanderContinuous" in out.stdout

@@ -1,0 +1,371 @@
+"""AIRL: learn one demonstrator's policy and a state-only reward from its demonstration.
+
+The loop, per iteration (``FLAIR_REFERENCE.md`` §2.2, §2.4):
+
+1. the generator collects ``ppo.num_envs`` whole episodes with the current policy;
+2. the policy transitions join a FIFO fusion buffer of past batches;
+3. ``disc_steps`` discriminator steps, each on ``disc_batch`` expert transitions and
+   ``disc_batch`` policy transitions (a ``fusion_fraction`` share of them from past batches),
+   with the expert ``log π(a|s)`` recomputed under the current policy;
+4. the learned reward ``r(s_t)`` is written into ``("next", "reward")`` and PPO updates the
+   policy (the env reward is only logged).
+
+Every ``eval_every`` iterations the policy is rolled out with the reference protocol for the
+demo's T steps and scored by the k-NN estimate of KL(demo states ‖ policy states) — one
+estimate per rollout, averaged, as the reference's §4.2 — and by the env return.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from torchrl_flair.data.validation import validate_demonstration
+from torchrl_flair.envs import make_env
+from torchrl_flair.modules.discriminator import AIRLDiscriminator
+from torchrl_flair.modules.prototypes import GaussianMLPPrototype
+from torchrl_flair.modules.rewards import StateRewardNet
+from torchrl_flair.objectives import AIRLLoss
+from torchrl_flair.training.checkpoint import load_checkpoint, save_checkpoint
+from torchrl_flair.training.config import AIRLConfig
+from torchrl_flair.training.generator import PPOGenerator
+
+__all__ = ["AIRLResult", "AIRLTrainer", "demo_kl_floor", "policy_kl"]
+
+_TRANSITION_KEYS = (
+    "observation",
+    "action",
+    "action_log_prob",
+    ("next", "observation"),
+    ("next", "done"),
+)
+
+
+@dataclass
+class AIRLResult:
+    """What :meth:`AIRLTrainer.train` returns.
+
+    Attributes:
+        policy: the trained prototype (``forward(obs) -> (loc, scale)``); with
+            ``config.keep_best`` the snapshot of the lowest-KL evaluation.
+        reward: the learned state reward net (of the same snapshot).
+        history: one dict per evaluation (iteration, env_steps, kl, env_return, ...).
+        env_steps: training env steps spent.
+        seconds: wall time of this call.
+    """
+
+    policy: GaussianMLPPrototype
+    reward: StateRewardNet
+    history: list[dict[str, float]] = field(default_factory=list)
+    env_steps: int = 0
+    seconds: float = 0.0
+    best: dict[str, float] | None = None
+
+
+def _kl(p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+    from torchrl_flair.divergence import knn_kl_divergence
+
+    return knn_kl_divergence(p, q, k=3)
+
+
+def demo_kl_floor(demo: TensorDictBase) -> float:
+    """The demo's own held-out KL: trajectories 1..R-1 against trajectory R (noise floor)."""
+    obs = demo["observation"]
+    if obs.shape[0] < 2:
+        raise ValueError("the noise floor needs a demonstration with at least 2 trajectories")
+    p = obs[:-1].reshape(-1, obs.shape[-1])
+    return float(_kl(p, obs[-1]))
+
+
+@torch.no_grad()
+def policy_kl(demo: TensorDictBase, rollouts: TensorDictBase) -> tuple[float, torch.Tensor]:
+    """Mean over rollouts of KL(demo states ‖ rollout states) (reference §4.2)."""
+    p = demo["observation"].reshape(-1, demo["observation"].shape[-1])
+    q = rollouts["next", "observation"]  # [E, T, d], states after each step
+    per = _kl(p.unsqueeze(0).expand(q.shape[0], *p.shape), q)
+    return float(per.mean()), per
+
+
+class AIRLTrainer:
+    """Trains a prototype policy and a state-only reward on one demonstration.
+
+    Args:
+        demonstration: TensorDict ``[R, T]`` (see :mod:`torchrl_flair.data`).
+        env_name: registry name for :func:`~torchrl_flair.envs.make_env`.
+        config: :class:`AIRLConfig`.
+        seed: seeds torch, the envs and the evaluation.
+        log_dir: tensorboard folder (``None``: no logging).
+        checkpoint_path: checkpoint file (``None``: no checkpoints).
+        progress: show a tqdm bar with ETA.
+
+    Examples:
+        >>> from torchrl_flair.training import AIRLConfig, AIRLTrainer, PPOConfig
+        >>> from torchrl_flair.data import DemonstrationSet
+        >>> from torchrl_flair.envs import make_env
+        >>> demo = DemonstrationSet.record(make_env("InvertedPendulum", num_envs=3), [None],
+        ...                                horizon=20)[0]
+        >>> cfg = AIRLConfig(iterations=1, eval_every=1, ppo=PPOConfig(num_envs=2, epochs=1))
+        >>> result = AIRLTrainer(demo, "InvertedPendulum", cfg, progress=False).train()
+        >>> len(result.history), result.env_steps
+        (1, 40)
+    """
+
+    def __init__(
+        self,
+        demonstration: TensorDictBase,
+        env_name: str,
+        config: AIRLConfig | None = None,
+        *,
+        seed: int = 0,
+        log_dir: str | os.PathLike | None = None,
+        checkpoint_path: str | os.PathLike | None = None,
+        progress: bool = True,
+    ) -> None:
+        self.config = cfg = config or AIRLConfig()
+        self.env_name = env_name
+        self.seed = int(seed)
+        torch.manual_seed(self.seed)
+        probe = make_env(env_name)
+        obs_dim = probe.observation_spec["observation"].shape[-1]
+        act_dim = probe.action_spec.shape[-1]
+        probe.close()
+        validate_demonstration(
+            demonstration, source="AIRL demonstration", obs_dim=obs_dim, action_dim=act_dim
+        )
+        self.demo = demonstration
+        self.demo_horizon = int(demonstration.batch_size[1])
+        self.train_horizon = int(cfg.train_horizon or self.demo_horizon)
+        self.expert = demonstration.select(
+            "observation", "action", ("next", "observation"), ("next", "done")
+        ).reshape(-1)
+        self.policy = GaussianMLPPrototype(
+            obs_dim, act_dim, hidden=cfg.policy_hidden, init_log_std=cfg.init_log_std
+        )
+        self.env = make_env(
+            env_name, num_envs=cfg.ppo.num_envs, seed=self.seed, horizon=self.train_horizon
+        )
+        self.generator = PPOGenerator(
+            self.env, self.policy, cfg.ppo, horizon=self.train_horizon, seed=self.seed
+        )
+        self.reward = StateRewardNet(obs_dim, num_cells=cfg.reward_hidden)
+        self.discriminator = AIRLDiscriminator(
+            self.reward, gamma=cfg.gamma_d, terminal_next_value=cfg.terminal_next_value
+        )
+        self.disc_loss = AIRLLoss(self.discriminator, l2_strategy=cfg.l2_strategy)
+        self.disc_optim = torch.optim.Adam(self.discriminator.parameters(), lr=cfg.disc_lr)
+        self.fusion = ReplayBuffer(storage=LazyTensorStorage(cfg.fusion_capacity))
+        self.iteration = 0
+        self.env_steps = 0
+        self.history: list[dict[str, float]] = []
+        self.log_dir = None if log_dir is None else Path(log_dir)
+        self.checkpoint_path = None if checkpoint_path is None else Path(checkpoint_path)
+        self.progress = progress
+        self._logger = None
+        self.best: dict[str, Any] | None = None  # {"record": ..., "policy": sd, "reward": sd}
+        self.kl_floor = demo_kl_floor(demonstration) if demonstration.batch_size[0] > 1 else None
+
+    # -- pieces ----------------------------------------------------------------------------
+    def _discriminator_update(self, batch: TensorDictBase) -> dict[str, float]:
+        cfg = self.config
+        new = batch.select(*_TRANSITION_KEYS).reshape(-1)
+        n_old = round(cfg.disc_batch * cfg.fusion_fraction) if len(self.fusion) else 0
+        stats: dict[str, float] = {}
+        for _ in range(cfg.disc_steps):
+            e_idx = torch.randint(self.expert.shape[0], (cfg.disc_batch,))
+            p_idx = torch.randint(new.shape[0], (cfg.disc_batch - n_old,))
+            pol = new[p_idx]
+            if n_old:
+                pol = torch.cat([pol, self.fusion.sample(n_old)], 0)
+            td = TensorDict({"expert": self.expert[e_idx], "policy": pol}, batch_size=[])
+            out = self.disc_loss(td, actor=self.generator.actor)
+            loss = out["loss_discriminator"] + out["loss_l2_strategy"]
+            self.disc_optim.zero_grad(set_to_none=True)
+            loss.backward()
+            self.disc_optim.step()
+            for k in (
+                "loss_discriminator",
+                "expert_acc",
+                "policy_acc",
+                "expert_reward",
+                "policy_reward",
+            ):
+                stats[k] = stats.get(k, 0.0) + float(out[k].detach()) / cfg.disc_steps
+        self.fusion.extend(new)
+        return stats
+
+    def _reward_fn(self, batch: TensorDictBase) -> torch.Tensor:
+        td = batch.select("observation").clone(False)
+        self.discriminator.write_reward(td, key="learned_reward")
+        return td["learned_reward"]
+
+    @torch.no_grad()
+    def evaluate(self, episodes: int | None = None) -> dict[str, float]:
+        """KL(demo ‖ policy) and env return over ``episodes`` reference-protocol rollouts."""
+        n = int(episodes or self.config.eval_episodes)
+        env = make_env(
+            self.env_name,
+            num_envs=max(n, 2),
+            seed=self.seed + 7919,
+            protocol="reference",
+            horizon=self.demo_horizon,
+        )
+        from torchrl_flair.training.generator import prototype_actor
+
+        actor = prototype_actor(self.policy, spec=env.action_spec)
+        with set_exploration_type(ExplorationType.RANDOM):
+            td = env.rollout(self.demo_horizon, actor, break_when_any_done=False)[:n]
+        env.close()
+        kl, _ = policy_kl(self.demo, td)
+        return {"kl": kl, "env_return": float(td["next", "reward"].sum((-2, -1)).mean())}
+
+    # -- loop ------------------------------------------------------------------------------
+    def train(self, iterations: int | None = None) -> AIRLResult:
+        """Runs until ``iterations`` (default ``config.iterations``) have been done in total.
+
+        A trainer restored with :meth:`load` continues where the checkpoint stopped.
+        """
+        from tqdm.auto import tqdm
+
+        total = int(iterations or self.config.iterations)
+        cfg = self.config
+        start = time.perf_counter()
+        bar = tqdm(
+            total=total,
+            initial=self.iteration,
+            desc="AIRL",
+            disable=not self.progress,
+            dynamic_ncols=True,
+        )
+        try:
+            while self.iteration < total:
+                t0 = time.perf_counter()
+                batch = self.generator.collect()
+                self.env_steps += batch.numel()
+                t1 = time.perf_counter()
+                d_stats = self._discriminator_update(batch)
+                t2 = time.perf_counter()
+                g_stats = self.generator.update(batch, reward_fn=self._reward_fn)
+                t3 = time.perf_counter()
+                self.iteration += 1
+                scalars = {
+                    **{f"disc/{k}": v for k, v in d_stats.items()},
+                    **{f"ppo/{k}": v for k, v in g_stats.items()},
+                    "time/collect_s": t1 - t0,
+                    "time/discriminator_s": t2 - t1,
+                    "time/generator_s": t3 - t2,
+                    "time/env_steps_per_s": batch.numel() / max(t3 - t0, 1e-9),
+                }
+                if self.iteration % cfg.eval_every == 0 or self.iteration == total:
+                    ev = self.evaluate()
+                    record = {
+                        "iteration": self.iteration,
+                        "env_steps": self.env_steps,
+                        **ev,
+                        "disc_acc": 0.5 * (d_stats["expert_acc"] + d_stats["policy_acc"]),
+                    }
+                    self.history.append(record)
+                    if self.best is None or ev["kl"] < self.best["record"]["kl"]:
+                        self.best = {
+                            "record": dict(record),
+                            "policy": {k: v.clone() for k, v in self.policy.state_dict().items()},
+                            "reward": {k: v.clone() for k, v in self.reward.state_dict().items()},
+                        }
+                    scalars.update({"eval/kl": ev["kl"], "eval/env_return": ev["env_return"]})
+                    bar.set_postfix(kl=f"{ev['kl']:.3g}", ret=f"{ev['env_return']:.4g}")
+                self._log(scalars)
+                bar.update(1)
+                if self.checkpoint_path is not None and (
+                    self.iteration % cfg.checkpoint_every == 0 or self.iteration == total
+                ):
+                    self.save(self.checkpoint_path)
+        finally:
+            bar.close()
+        return self.result(time.perf_counter() - start)
+
+    def result(self, seconds: float = 0.0) -> AIRLResult:
+        """The trained policy and reward (the best snapshot with ``config.keep_best``)."""
+        import copy
+
+        policy, reward = self.policy, self.reward
+        best = None
+        if self.config.keep_best and self.best is not None:
+            policy, reward = copy.deepcopy(self.policy), copy.deepcopy(self.reward)
+            policy.load_state_dict(self.best["policy"])
+            reward.load_state_dict(self.best["reward"])
+            best = dict(self.best["record"])
+        return AIRLResult(policy, reward, list(self.history), self.env_steps, seconds, best)
+
+    def _log(self, scalars: dict[str, float]) -> None:
+        if self.log_dir is None:
+            return
+        if self._logger is None:
+            from torchrl.record.loggers.tensorboard import TensorboardLogger
+
+            self._logger = TensorboardLogger(exp_name="airl", log_dir=str(self.log_dir))
+        for k, v in scalars.items():
+            if math.isfinite(v):
+                self._logger.log_scalar(k, v, step=self.env_steps)
+
+    # -- state -----------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        stored = self.fusion[:] if len(self.fusion) else None
+        return {
+            "iteration": self.iteration,
+            "env_steps": self.env_steps,
+            "history": list(self.history),
+            "generator": self.generator.state_dict(),
+            "discriminator": self.discriminator.state_dict(),
+            "disc_optim": self.disc_optim.state_dict(),
+            "fusion": None if stored is None else stored.to_dict(),
+            "torch_rng": torch.get_rng_state(),
+            "best": self.best,
+            "config": self.config.to_dict(),
+            "env_name": self.env_name,
+            "seed": self.seed,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.generator.load_state_dict(state["generator"])
+        self.discriminator.load_state_dict(state["discriminator"])
+        self.disc_optim.load_state_dict(state["disc_optim"])
+        self.fusion.empty()
+        if state["fusion"] is not None:
+            data = TensorDict.from_dict(state["fusion"])
+            self.fusion.extend(data.reshape(-1))
+        self.iteration = int(state["iteration"])
+        self.env_steps = int(state["env_steps"])
+        self.history = list(state["history"])
+        torch.set_rng_state(state["torch_rng"])
+        self.best = state.get("best")
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Writes a checkpoint atomically."""
+        return save_checkpoint(self.state_dict(), path, kind="airl")
+
+    @classmethod
+    def load(
+        cls,
+        path: str | os.PathLike,
+        demonstration: TensorDictBase,
+        **kwargs: Any,
+    ) -> AIRLTrainer:
+        """Rebuilds a trainer from a checkpoint (same demonstration); training resumes exactly.
+
+        Raises:
+            CheckpointError: missing or corrupt file, or not an AIRL checkpoint.
+        """
+        state = load_checkpoint(path, kind="airl")
+        cfg = AIRLConfig.from_dict(state["config"])
+        kwargs.setdefault("checkpoint_path", path)
+        trainer = cls(demonstration, state["env_name"], cfg, seed=state["seed"], **kwargs)
+        trainer.load_state_dict(state)
+        return trainer

@@ -1,0 +1,104 @@
+"""Configuration of the AIRL trainer (plain dataclasses; hydra configs map onto them)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+from torchrl_flair.training.generator import PPOConfig
+
+__all__ = ["AIRLConfig"]
+
+
+@dataclass
+class AIRLConfig:
+    """Hyper-parameters of :class:`~torchrl_flair.training.AIRLTrainer`.
+
+    Reference values (``FLAIR_REFERENCE.md`` §2.2, §2.4) are noted; where we differ, the reason
+    is in ``docs/concepts/airl_training.md``.
+
+    Attributes:
+        iterations: generator iterations (one batch of ``ppo.num_envs`` episodes each).
+        train_horizon: episode length for training rollouts (``None``: the env's T). Shorter
+            episodes give more starts per batch; evaluation always uses the demo's T with the
+            reference protocol.
+        disc_steps: discriminator minibatch steps per iteration (reference 10).
+        disc_batch: expert and policy transitions per discriminator step, each (reference 32).
+        disc_lr: Adam learning rate of reward and value nets (reference 1e-3).
+        l2_strategy: output-L2 coefficient on the reward, summed over the batch (reference 0.01).
+        gamma_d: discriminator discount γ_d (reference 1.0).
+        terminal_next_value: how V(s') is taken at a path's last step (reference "zero_obs").
+        reward_hidden: reward / value MLP widths (reference 2×32 ReLU).
+        policy_hidden: policy MLP widths (reference 2×32 tanh).
+        init_log_std: the policy's initial log std (garage: 0.0).
+        fusion_capacity: transitions kept from past policy batches (FIFO).
+        fusion_fraction: share of each policy minibatch drawn from past batches.
+        eval_every: evaluate (KL to the demo, env return) every this many iterations.
+        eval_episodes: rollouts per evaluation (reference 10).
+        checkpoint_every: write a checkpoint every this many iterations (and at the end).
+        keep_best: return the policy and reward of the evaluation with the lowest KL (AIRL's
+            adversarial game does not converge monotonically; the demo is at hand, so model
+            selection by the same KL FLAIR uses is free). ``False`` returns the last ones.
+        ppo: the generator's :class:`~torchrl_flair.training.PPOConfig`.
+    """
+
+    iterations: int = 100
+    train_horizon: int | None = None
+    disc_steps: int = 10
+    disc_batch: int = 32
+    disc_lr: float = 1e-3
+    l2_strategy: float = 0.01
+    gamma_d: float = 1.0
+    terminal_next_value: str = "zero_obs"
+    reward_hidden: tuple[int, ...] = (32, 32)
+    policy_hidden: tuple[int, ...] = (32, 32)
+    init_log_std: float = 0.0
+    fusion_capacity: int = 100_000
+    fusion_fraction: float = 0.5
+    eval_every: int = 10
+    eval_episodes: int = 3
+    checkpoint_every: int = 10
+    keep_best: bool = True
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.ppo, dict):
+            self.ppo = PPOConfig(**self.ppo)
+        for name in (
+            "iterations",
+            "disc_steps",
+            "disc_batch",
+            "fusion_capacity",
+            "eval_every",
+            "eval_episodes",
+            "checkpoint_every",
+        ):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"AIRLConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.train_horizon is not None and int(self.train_horizon) < 1:
+            raise ValueError(f"AIRLConfig.train_horizon must be >= 1, got {self.train_horizon}")
+        if not 0.0 <= self.fusion_fraction < 1.0:
+            raise ValueError(f"fusion_fraction must be in [0, 1), got {self.fusion_fraction}")
+        if not self.disc_lr > 0:
+            raise ValueError(f"disc_lr must be > 0, got {self.disc_lr}")
+        self.reward_hidden = tuple(int(h) for h in self.reward_hidden)
+        self.policy_hidden = tuple(int(h) for h in self.policy_hidden)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> AIRLConfig:
+        """Builds a config from a (hydra/JSON) mapping; unknown keys raise a clear error."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown AIRLConfig keys {unknown}; known: {sorted(known)}")
+        data = dict(data)
+        if "ppo" in data and isinstance(data["ppo"], dict):
+            ppo_known = {f.name for f in fields(PPOConfig)}
+            bad = sorted(set(data["ppo"]) - ppo_known)
+            if bad:
+                raise ValueError(f"unknown PPOConfig keys {bad}; known: {sorted(ppo_known)}")
+            data["ppo"] = PPOConfig(**data["ppo"])
+        return cls(**data)
