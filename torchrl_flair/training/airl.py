@@ -339,8 +339,9 @@ class AIRLTrainer:
         self.disc_optim.load_state_dict(state["disc_optim"])
         self.fusion.empty()
         if state["fusion"] is not None:
-            data = TensorDict.from_dict(state["fusion"])
-            self.fusion.extend(data.reshape(-1))
+            fusion = state["fusion"]
+            size = int(fusion["observation"].shape[0])
+            self.fusion.extend(TensorDict(fusion, batch_size=[size]))
         self.iteration = int(state["iteration"])
         self.env_steps = int(state["env_steps"])
         self.history = list(state["history"])
