@@ -1,0 +1,62 @@
+"""Does AIRL learn? (slow) InvertedPendulum, reference protocol, a scripted expert's demo.
+
+Target (issue 3): the learned policy's rollouts have an estimated KL(demo ‖ policy) within 2× of
+the demo's own held-out KL (trajectory 3 vs trajectories 1–2) and an env return within 10% of
+the demonstrator's, in ≤ 1 M env steps, for 3 seeds. The per-seed figures are written to
+``runs/airl_learning/summary.json`` and printed (run with ``-s``).
+"""
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+from omegaconf import OmegaConf
+
+ROOT = Path(__file__).resolve().parents[1]
+SEEDS = (0, 1, 2)
+
+
+def run_seed(seed: int, out_root: Path) -> dict:
+    sys.path.insert(0, str(ROOT / "recipes"))
+    try:
+        import airl as recipe
+    finally:
+        sys.path.pop(0)
+    cfg = OmegaConf.load(ROOT / "recipes/config/airl/inverted_pendulum.yaml")
+    cfg.seed = seed
+    cfg.out_dir = str(out_root / f"seed{seed}")
+    cfg.resume = False
+    cfg.progress = False
+    cfg.airl.iterations = 80
+    cfg.airl.eval_every = 5
+    cfg.airl.eval_episodes = 10
+    return recipe.run(cfg)
+
+
+@pytest.mark.slow
+def test_airl_learns_inverted_pendulum():
+    out_root = ROOT / "runs" / "airl_learning"
+    rows = []
+    for seed in SEEDS:
+        s = run_seed(seed, out_root)
+        best = s["best"]
+        rows.append({
+            "seed": seed,
+            "best_iteration": best["iteration"],
+            "env_steps_to_best": best["env_steps"],
+            "env_steps_total": s["env_steps"],
+            "minutes": s["seconds_this_run"] / 60,
+            "kl": best["kl"],
+            "kl_floor": s["demo_kl_floor"],
+            "kl_ratio": best["kl"] / s["demo_kl_floor"],
+            "return": best["env_return"],
+            "demo_return": s["demo_return"],
+            "return_rel_err": abs(best["env_return"] - s["demo_return"]) / abs(s["demo_return"]),
+        })
+        print(json.dumps(rows[-1]), flush=True)
+    (out_root / "summary.json").write_text(json.dumps(rows, indent=1))
+    for r in rows:
+        assert r["env_steps_total"] <= 1_000_000
+        assert r["kl_ratio"] <= 2.0, r
+        assert r["return_rel_err"] <= 0.10, r
