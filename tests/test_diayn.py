@@ -1,0 +1,148 @@
+"""DIAYN pieces (discriminator, reward, config) and a tiny smoke run of the trainer and recipe."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from torchrl_flair.data import DemonstrationSet
+from torchrl_flair.diayn import (
+    DIAYNConfig,
+    DIAYNTrainer,
+    SkillDiscriminator,
+    diayn_reward,
+    make_skill_actor,
+    skill_rollout,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = dict(
+    n_skills=3,
+    total_frames=800,
+    num_envs=2,
+    frames_per_batch=100,
+    train_horizon=50,
+    init_random_frames=200,
+    batch_size=64,
+    hidden=[32],
+    disc_hidden=[32],
+    utd=0.5,
+    eval_every=0,
+    eval_horizon=30,
+    checkpoint_every=400,
+)
+
+
+def test_reward_bounds():
+    n = 5
+    onehot = torch.eye(n)
+    assert torch.allclose(diayn_reward(torch.zeros(n, n), onehot), torch.zeros(n, 1))
+    confident = diayn_reward(100 * onehot, onehot)
+    assert torch.allclose(confident, torch.full((n, 1), math.log(n)), atol=1e-4)
+    assert bool((diayn_reward(-100 * onehot, onehot) < 0).all())
+
+
+def test_discriminator_normalises_and_checks():
+    disc = SkillDiscriminator(2, 3, hidden=(8,), obs_loc=[1.0, 2.0], obs_scale=[2.0, 4.0])
+    ref = disc.net(torch.tensor([[0.5, 0.25]]))
+    torch.testing.assert_close(disc(torch.tensor([[2.0, 3.0]])), ref)
+    with pytest.raises(ValueError, match="n_skills"):
+        SkillDiscriminator(2, 1)
+    with pytest.raises(ValueError, match="scale > 0"):
+        SkillDiscriminator(2, 3, obs_scale=[1.0, 0.0])
+
+
+def test_config_checks():
+    with pytest.raises(ValueError, match="unknown DIAYN config keys"):
+        DIAYNConfig.from_dict({"n_skill": 3})
+    with pytest.raises(ValueError, match="total_frames"):
+        DIAYNConfig.from_dict({"total_frames": 0})
+    yaml = OmegaConf.load(ROOT / "recipes/config/diayn/inverted_pendulum.yaml")
+    DIAYNConfig.from_dict(OmegaConf.to_container(yaml.diayn, resolve=True))
+    yaml = OmegaConf.load(ROOT / "recipes/config/diayn/lunar_lander.yaml")
+    DIAYNConfig.from_dict(OmegaConf.to_container(yaml.diayn, resolve=True))
+
+
+def test_skill_rollout_keeps_skill():
+    from torchrl_flair.envs import make_env
+
+    spec = make_env("InvertedPendulum", num_envs=1, batched=True).action_spec_unbatched
+    actor = make_skill_actor(4, 3, spec, hidden=(8,))
+    td = skill_rollout("InvertedPendulum", actor, 3, repeats=2, horizon=10, seed=0)
+    assert td.shape == (3, 2, 10)
+    expected = torch.eye(3)[:, None, None].expand(3, 2, 10, 3)
+    assert torch.equal(td["skill"], expected)
+    assert torch.equal(td["next", "skill"], expected)
+    assert float(td["action"].abs().max()) <= 3.0
+
+
+def test_trainer_smoke_and_resume(tmp_path):
+    cfg = DIAYNConfig.from_dict(dict(TINY))
+    ckpt = tmp_path / "ck.pt"
+    trainer = DIAYNTrainer(
+        "InvertedPendulum",
+        cfg,
+        seed=0,
+        progress=False,
+        checkpoint_path=ckpt,
+        log_dir=tmp_path / "tb",
+    )
+    out = trainer.train()
+    assert out["frames"] == 800 and out["updates"] == 350  # utd 0.5 from the batch reaching 200
+    train = [h for h in trainer.history if "train/r_z" in h]
+    assert all(math.isfinite(h["train/r_z"]) and 0 <= h["train/disc_acc"] <= 1 for h in train)
+    # the discriminator beats chance (r_z > 0) once skills act differently
+    assert sum(h["train/r_z"] for h in train[-5:]) / 5 > 0
+    assert any(tmp_path.joinpath("tb").rglob("events*"))
+    ev = trainer.evaluate()
+    assert 0 <= ev["disc_acc"] <= 1 and ev["return_max"] <= 0  # IP reward is -|angle|
+    resumed = DIAYNTrainer.load(ckpt, progress=False)
+    assert (resumed.frames, resumed.updates, len(resumed.buffer)) == (800, 350, 800)
+    torch.testing.assert_close(resumed.disc.state_dict(), trainer.disc.state_dict())
+    resumed.cfg.total_frames = 900
+    assert resumed.train()["frames"] == 900
+
+
+def test_recipe_smoke(tmp_path):
+    sys.path.insert(0, str(ROOT / "recipes"))
+    import diayn as recipe
+
+    cfg = OmegaConf.load(ROOT / "recipes/config/diayn/inverted_pendulum.yaml")
+    cfg.pop("hydra")
+    cfg.out_dir, cfg.progress = str(tmp_path / "run"), False
+    cfg.diayn = OmegaConf.merge(cfg.diayn, {**TINY, "total_frames": 600})
+    cfg.demos.horizon = 40
+    result = recipe.run(cfg)
+    run = tmp_path / "run"
+    for name in ("checkpoint.pt", "policy.safetensors", "policy.json", "result.json"):
+        assert (run / name).is_file(), name
+    demos = DemonstrationSet.load(run / "demos", env="InvertedPendulum")
+    assert len(demos) == 3 and demos[2].batch_size == (3, 40)
+    assert bool((demos[2]["strategy"] == 2).all())
+    assert json.loads((run / "result.json").read_text())["frames"] == 600
+    assert len(result["skills"]["confusion"]) == 3
+    again = recipe.run(cfg)  # resumes: nothing left to train
+    assert again["frames"] == 600
+
+
+def test_shipped_ip_diayn_policy_loads():
+    from safetensors.torch import load_file
+
+    from torchrl_flair.datasets import dataset_path, load_dataset
+    from torchrl_flair.envs import make_env
+
+    folder = dataset_path("ip_diayn")
+    spec = make_env("InvertedPendulum", num_envs=1, batched=True).action_spec_unbatched
+    actor = make_skill_actor(4, 10, spec, hidden=(64, 64))
+    actor.load_state_dict(load_file(str(folder / "policy.safetensors")))
+    td = skill_rollout("InvertedPendulum", actor, 10, repeats=1, horizon=50, seed=0)
+    assert td.shape == (10, 1, 50)
+    demos = load_dataset("ip_diayn")
+    balancing = [d for d in demos.info if d["angle_abs_max"] < 0.3]
+    assert len(balancing) >= 8  # measured: 8 of 10 skills balance for 1000 steps
