@@ -26,7 +26,7 @@ def _envs(_: argparse.Namespace) -> int:
 def _quickstart(args: argparse.Namespace) -> int:
     from torchrl_flair.quickstart import run_quickstart
 
-    run_quickstart(out=Path(args.out), seed=args.seed)
+    run_quickstart(out=Path(args.out), seed=args.seed, airl_iterations=args.airl_iterations)
     return 0
 
 
@@ -42,6 +42,9 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("quickstart", help="the end-to-end path the library has today")
     p.add_argument("--out", default="runs/quickstart", help="output folder")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--airl-iterations", type=int, default=30, help="AIRL iterations of step 3 (0 skips it)"
+    )
     p.set_defaults(fn=_quickstart)
     args = parser.parse_args(argv)
     import torch
