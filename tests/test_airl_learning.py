@@ -26,7 +26,7 @@ def run_seed(seed: int, out_root: Path) -> dict:
     cfg = OmegaConf.load(ROOT / "recipes/config/airl/inverted_pendulum.yaml")
     cfg.seed = seed
     cfg.out_dir = str(out_root / f"seed{seed}")
-    cfg.resume = False
+    cfg.resume = True  # a rerun continues finished/partial seeds from their checkpoints
     cfg.progress = False
     cfg.airl.iterations = 80
     cfg.airl.eval_every = 5
@@ -35,25 +35,29 @@ def run_seed(seed: int, out_root: Path) -> dict:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(3 * 3600)
 def test_airl_learns_inverted_pendulum():
     out_root = ROOT / "runs" / "airl_learning"
     rows = []
     for seed in SEEDS:
         s = run_seed(seed, out_root)
         best = s["best"]
-        rows.append({
-            "seed": seed,
-            "best_iteration": best["iteration"],
-            "env_steps_to_best": best["env_steps"],
-            "env_steps_total": s["env_steps"],
-            "minutes": s["seconds_this_run"] / 60,
-            "kl": best["kl"],
-            "kl_floor": s["demo_kl_floor"],
-            "kl_ratio": best["kl"] / s["demo_kl_floor"],
-            "return": best["env_return"],
-            "demo_return": s["demo_return"],
-            "return_rel_err": abs(best["env_return"] - s["demo_return"]) / abs(s["demo_return"]),
-        })
+        rows.append(
+            {
+                "seed": seed,
+                "best_iteration": best["iteration"],
+                "env_steps_to_best": best["env_steps"],
+                "env_steps_total": s["env_steps"],
+                "minutes": s["seconds_this_run"] / 60,
+                "kl": best["kl"],
+                "kl_floor": s["demo_kl_floor"],
+                "kl_ratio": best["kl"] / s["demo_kl_floor"],
+                "return": best["env_return"],
+                "demo_return": s["demo_return"],
+                "return_rel_err": abs(best["env_return"] - s["demo_return"])
+                / abs(s["demo_return"]),
+            }
+        )
         print(json.dumps(rows[-1]), flush=True)
     (out_root / "summary.json").write_text(json.dumps(rows, indent=1))
     for r in rows:

@@ -41,7 +41,10 @@ from torchrl_flair.training.generator import PPOGenerator
 
 __all__ = ["AIRLResult", "AIRLTrainer", "demo_kl_floor", "policy_kl"]
 
+REWARD_INPUT = "reward_input"
 _TRANSITION_KEYS = (
+    REWARD_INPUT,
+    ("next", REWARD_INPUT),
     "observation",
     "action",
     "action_log_prob",
@@ -144,9 +147,18 @@ class AIRLTrainer:
         self.demo = demonstration
         self.demo_horizon = int(demonstration.batch_size[1])
         self.train_horizon = int(cfg.train_horizon or self.demo_horizon)
-        self.expert = demonstration.select(
-            "observation", "action", ("next", "observation"), ("next", "done")
-        ).reshape(-1)
+        states = demonstration["observation"].reshape(-1, obs_dim)
+        if cfg.normalize_reward_inputs:
+            self.input_loc = states.mean(0)
+            self.input_scale = states.std(0).clamp_min(1e-6)
+        else:
+            self.input_loc = torch.zeros(obs_dim)
+            self.input_scale = torch.ones(obs_dim)
+        self.expert = self._with_reward_inputs(
+            demonstration.select(
+                "observation", "action", ("next", "observation"), ("next", "done")
+            ).reshape(-1)
+        )
         self.policy = GaussianMLPPrototype(
             obs_dim, act_dim, hidden=cfg.policy_hidden, init_log_std=cfg.init_log_std
         )
@@ -156,15 +168,20 @@ class AIRLTrainer:
         self.generator = PPOGenerator(
             self.env, self.policy, cfg.ppo, horizon=self.train_horizon, seed=self.seed
         )
-        self.reward = StateRewardNet(obs_dim, num_cells=cfg.reward_hidden)
+        self.reward = StateRewardNet(obs_dim, num_cells=cfg.reward_hidden, in_keys=REWARD_INPUT)
         self.discriminator = AIRLDiscriminator(
-            self.reward, gamma=cfg.gamma_d, terminal_next_value=cfg.terminal_next_value
+            self.reward,
+            gamma=cfg.gamma_d,
+            terminal_next_value=cfg.terminal_next_value,
+            observation_key=REWARD_INPUT,
+            next_observation_key=("next", REWARD_INPUT),
         )
         self.disc_loss = AIRLLoss(self.discriminator, l2_strategy=cfg.l2_strategy)
         self.disc_optim = torch.optim.Adam(self.discriminator.parameters(), lr=cfg.disc_lr)
         self.fusion = ReplayBuffer(storage=LazyTensorStorage(cfg.fusion_capacity))
         self.iteration = 0
         self.env_steps = 0
+        self.elapsed = 0.0  # training seconds over all runs (resumes included)
         self.history: list[dict[str, float]] = []
         self.log_dir = None if log_dir is None else Path(log_dir)
         self.checkpoint_path = None if checkpoint_path is None else Path(checkpoint_path)
@@ -174,9 +191,19 @@ class AIRLTrainer:
         self.kl_floor = demo_kl_floor(demonstration) if demonstration.batch_size[0] > 1 else None
 
     # -- pieces ----------------------------------------------------------------------------
+    def _reward_inputs(self, obs: torch.Tensor) -> torch.Tensor:
+        if not self.config.normalize_reward_inputs:
+            return obs
+        return ((obs - self.input_loc) / self.input_scale).clamp(-10.0, 10.0)
+
+    def _with_reward_inputs(self, td: TensorDictBase) -> TensorDictBase:
+        td.set(REWARD_INPUT, self._reward_inputs(td["observation"]))
+        td.set(("next", REWARD_INPUT), self._reward_inputs(td["next", "observation"]))
+        return td
+
     def _discriminator_update(self, batch: TensorDictBase) -> dict[str, float]:
         cfg = self.config
-        new = batch.select(*_TRANSITION_KEYS).reshape(-1)
+        new = self._with_reward_inputs(batch.select(*_TRANSITION_KEYS[2:]).reshape(-1).clone(False))
         n_old = round(cfg.disc_batch * cfg.fusion_fraction) if len(self.fusion) else 0
         stats: dict[str, float] = {}
         for _ in range(cfg.disc_steps):
@@ -203,7 +230,9 @@ class AIRLTrainer:
         return stats
 
     def _reward_fn(self, batch: TensorDictBase) -> torch.Tensor:
-        td = batch.select("observation").clone(False)
+        td = TensorDict(
+            {REWARD_INPUT: self._reward_inputs(batch["observation"])}, batch_size=batch.batch_size
+        )
         self.discriminator.write_reward(td, key="learned_reward")
         return td["learned_reward"]
 
@@ -256,6 +285,7 @@ class AIRLTrainer:
                 g_stats = self.generator.update(batch, reward_fn=self._reward_fn)
                 t3 = time.perf_counter()
                 self.iteration += 1
+                self.elapsed += t3 - t0
                 scalars = {
                     **{f"disc/{k}": v for k, v in d_stats.items()},
                     **{f"ppo/{k}": v for k, v in g_stats.items()},
@@ -321,6 +351,7 @@ class AIRLTrainer:
         return {
             "iteration": self.iteration,
             "env_steps": self.env_steps,
+            "elapsed": self.elapsed,
             "history": list(self.history),
             "generator": self.generator.state_dict(),
             "discriminator": self.discriminator.state_dict(),
@@ -344,6 +375,7 @@ class AIRLTrainer:
             self.fusion.extend(TensorDict(fusion, batch_size=[size]))
         self.iteration = int(state["iteration"])
         self.env_steps = int(state["env_steps"])
+        self.elapsed = float(state.get("elapsed", 0.0))
         self.history = list(state["history"])
         torch.set_rng_state(state["torch_rng"])
         self.best = state.get("best")

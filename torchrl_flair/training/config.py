@@ -36,6 +36,10 @@ class AIRLConfig:
         eval_every: evaluate (KL to the demo, env return) every this many iterations.
         eval_episodes: rollouts per evaluation (reference 10).
         checkpoint_every: write a checkpoint every this many iterations (and at the end).
+        normalize_reward_inputs: feed the reward and value nets the demo-standardised state
+            ``clip((s − μ_demo) / σ_demo, ±10)`` instead of the raw state (the reference fed raw
+            states). On IP the pole angle varies ~100× less than the cart terms, and raw inputs
+            leave the reward nearly blind to it.
         keep_best: return the policy and reward of the evaluation with the lowest KL (AIRL's
             adversarial game does not converge monotonically; the demo is at hand, so model
             selection by the same KL FLAIR uses is free). ``False`` returns the last ones.
@@ -58,6 +62,7 @@ class AIRLConfig:
     eval_every: int = 10
     eval_episodes: int = 3
     checkpoint_every: int = 10
+    normalize_reward_inputs: bool = True
     keep_best: bool = True
     ppo: PPOConfig = field(default_factory=PPOConfig)
 
