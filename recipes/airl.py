@@ -97,6 +97,7 @@ def run(cfg: DictConfig) -> dict:
         "iterations": trainer.iteration,
         "env_steps": trainer.env_steps,
         "seconds_this_run": result.seconds,
+        "train_minutes_total": trainer.elapsed / 60,
         "demo_kl_floor": trainer.kl_floor,
         "demo_return": expert_return,
         "final": result.history[-1] if result.history else None,

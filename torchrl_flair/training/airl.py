@@ -299,6 +299,7 @@ class AIRLTrainer:
                     record = {
                         "iteration": self.iteration,
                         "env_steps": self.env_steps,
+                        "train_minutes": self.elapsed / 60,
                         **ev,
                         "disc_acc": 0.5 * (d_stats["expert_acc"] + d_stats["policy_acc"]),
                     }
