@@ -46,6 +46,10 @@ def tiny_config(**kw):
     return AIRLConfig(**base)
 
 
+def untimed(history):
+    return [{k: v for k, v in h.items() if k != "train_minutes"} for h in history]
+
+
 def params(module):
     return torch.cat([p.detach().reshape(-1) for p in module.parameters()])
 
@@ -70,7 +74,7 @@ def test_same_seed_same_result_other_seed_differs(demo):
     c = AIRLTrainer(demo, "InvertedPendulum", tiny_config(), seed=4, progress=False).train()
     assert torch.equal(params(a.policy), params(b.policy))
     assert torch.equal(params(a.reward), params(b.reward))
-    assert a.history == b.history
+    assert untimed(a.history) == untimed(b.history)
     assert not torch.equal(params(a.policy), params(c.policy))
 
 
@@ -86,7 +90,7 @@ def test_resume_is_exact(demo, tmp_path):
     out = resumed.train()
     assert torch.equal(params(out.policy), params(straight.policy))
     assert torch.equal(params(out.reward), params(straight.reward))
-    assert out.history == straight.history
+    assert untimed(out.history) == untimed(straight.history)
 
 
 def test_corrupt_checkpoint(demo, tmp_path):
