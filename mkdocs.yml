@@ -30,10 +30,13 @@ nav:
   - Architecture: architecture.md
   - Environments: envs.md
   - Demonstrations: demonstrations.md
+  - Shipped datasets: datasets.md
   - Concepts:
       - concepts/index.md
+      - KL estimators: concepts/divergence.md
       - Rewards and losses: concepts/rewards_and_losses.md
       - Policy bank and MixturePolicy: concepts/mixture_policy.md
+      - Mixture search: concepts/mixture_search.md
       - Scripted experts: concepts/experts.md
       - AIRL training: concepts/airl_training.md
   - Tutorials:
