@@ -1,0 +1,324 @@
+"""Tests for ``torchrl_flair.divergence``: the k-NN KL estimator (against a ``cKDTree``
+implementation of the reference's formula and against closed-form Gaussian KLs) and the KDE one."""
+
+from __future__ import annotations
+
+import doctest
+import math
+
+import numpy as np
+import pytest
+import torch
+
+import torchrl_flair.divergence as divergence
+from torchrl_flair.divergence import kde_kl_divergence, knn_kl_divergence
+
+spatial = pytest.importorskip("scipy.spatial")
+stats = pytest.importorskip("scipy.stats")
+
+
+def ckdtree_kl(p: np.ndarray, q: np.ndarray, k: int = 3, metric: str = "chebyshev") -> float:
+    """The reference's ``kldiv`` (FLAIR_REFERENCE.md §2.6) without its 1e-10 noise, in float64."""
+    order = math.inf if metric == "chebyshev" else 2
+    n, d = p.shape
+    m = q.shape[0]
+    rho = spatial.cKDTree(p).query(p, [k + 1], p=order)[0][:, 0]  # k+1: the point itself is 0
+    nu = spatial.cKDTree(q).query(p, [k], p=order)[0][:, 0]
+    rho, nu = np.maximum(rho, 1e-30), np.maximum(nu, 1e-30)
+    return math.log(m) - math.log(n - 1) + d * (np.log(nu).mean() - np.log(rho).mean())
+
+
+def reference(p: torch.Tensor, q: torch.Tensor, k: int = 3, metric: str = "chebyshev"):
+    """``ckdtree_kl`` over broadcast leading dims (float64 numpy of the given values)."""
+    batch = torch.broadcast_shapes(p.shape[:-2], q.shape[:-2])
+    pe = p.expand(*batch, *p.shape[-2:]).reshape(-1, *p.shape[-2:]).double().numpy()
+    qe = q.expand(*batch, *q.shape[-2:]).reshape(-1, *q.shape[-2:]).double().numpy()
+    out = [ckdtree_kl(a, b, k, metric) for a, b in zip(pe, qe)]
+    return torch.tensor(out, dtype=torch.float64).view(batch)
+
+
+def samples(*shape: int, shift: float = 0.0, seed: int = 0) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    return torch.randn(*shape, generator=g) + shift
+
+
+# shapes that exercise padding (n, m not multiples of the 64- or 128-point tiles), m smaller than
+# a tile, tiny n, k > 3, several tiles of each size
+SHAPES = [  # (batch, n, m, d, k)
+    ((), 300, 200, 3, 3),
+    ((2,), 1000, 700, 4, 3),
+    ((2, 2), 100, 130, 24, 5),
+    ((), 70, 5, 2, 1),
+    ((3,), 65, 64, 8, 2),
+    ((), 5, 3, 1, 3),
+]
+
+
+@pytest.mark.parametrize("metric", ["chebyshev", "euclidean"])
+@pytest.mark.parametrize(("batch", "n", "m", "d", "k"), SHAPES)
+def test_matches_ckdtree(batch, n, m, d, k, metric):
+    """float32 result vs a cKDTree (float64) implementation of the same formula on the same
+    values: agreement to 1e-6 absolute (measured over these cases: at most 2.4e-7); float64:
+    1e-10 absolute (measured: 1.4e-14)."""
+    p = samples(*batch, n, d, seed=1)
+    q = samples(*batch, m, d, shift=0.3, seed=2)
+    expected = reference(p, q, k, metric)
+    got = knn_kl_divergence(p, q, k=k, metric=metric)
+    assert got.shape == torch.Size(batch) and got.dtype == torch.float32
+    torch.testing.assert_close(got.double(), expected, rtol=0, atol=1e-6)
+    got64 = knn_kl_divergence(p, q, k=k, metric=metric, dtype=torch.float64)
+    assert got64.dtype == torch.float64
+    torch.testing.assert_close(got64, expected, rtol=0, atol=1e-10)
+
+
+def test_ties_and_duplicates_match_ckdtree():
+    """Integer grid points (many equal distances) and repeated points, incl. zero distances."""
+    g = torch.Generator().manual_seed(3)
+    p = torch.randint(0, 6, (400, 3), generator=g).float()
+    q = torch.randint(0, 6, (300, 3), generator=g).float()
+    for metric in ("chebyshev", "euclidean"):
+        expected = reference(p, q, 3, metric)
+        assert math.isfinite(float(expected))
+        torch.testing.assert_close(
+            knn_kl_divergence(p, q, metric=metric).double(), expected, rtol=0, atol=1e-5
+        )
+
+
+@pytest.mark.parametrize("metric", ["chebyshev", "euclidean"])
+def test_batched_equals_loop_and_broadcast(metric):
+    p = samples(3, 2, 200, 5, seed=4)
+    q = samples(3, 2, 150, 5, shift=0.5, seed=5)
+    batched = knn_kl_divergence(p, q, metric=metric)
+    loop = torch.stack(
+        [knn_kl_divergence(p[i, j], q[i, j], metric=metric) for i in range(3) for j in range(2)]
+    ).view(3, 2)
+    torch.testing.assert_close(batched, loop, rtol=0, atol=0)
+    # one p against a batch of q (the mixture search): broadcast, expand and loop agree
+    shared = knn_kl_divergence(p[0, 0], q, metric=metric)
+    expanded = knn_kl_divergence(p[0, 0].expand(3, 2, 200, 5), q, metric=metric)
+    per_q = torch.stack(
+        [knn_kl_divergence(p[0, 0], q[i, j], metric=metric) for i in range(3) for j in range(2)]
+    ).view(3, 2)
+    torch.testing.assert_close(shared, per_q, rtol=0, atol=0)
+    torch.testing.assert_close(expanded, per_q, rtol=0, atol=0)
+    # broadcasting over leading dims of different sizes
+    assert knn_kl_divergence(samples(4, 1, 90, 5), samples(1, 3, 80, 5)).shape == (4, 3)
+
+
+@pytest.mark.parametrize("metric", ["chebyshev", "euclidean"])
+def test_chunk_size_does_not_change_the_result(metric):
+    """Chunks below n switch the within-p distances from one-direction-per-tile-pair to both
+    directions; the values are computed by the same exact ops, so results are bitwise equal."""
+    p = samples(2, 700, 6, seed=6)
+    q = samples(2, 500, 6, shift=0.2, seed=7)
+    full = knn_kl_divergence(p, q, metric=metric)
+    for chunk in (1, 64, 100, 700, 1400, 10**6):
+        got = knn_kl_divergence(p, q, metric=metric, chunk_size=chunk)
+        torch.testing.assert_close(got, full, rtol=0, atol=0)
+
+
+def test_float64_path_on_float64_inputs():
+    p = samples(500, 3, seed=8).double() * 1e-3  # small values: float64 resolves them
+    q = samples(400, 3, shift=0.1, seed=9).double() * 1e-3
+    got = knn_kl_divergence(p, q, dtype=torch.float64)
+    assert got.dtype == torch.float64
+    assert abs(float(got) - ckdtree_kl(p.numpy(), q.numpy())) < 1e-10
+
+
+def test_scale_and_translation_invariance():
+    p, q = samples(400, 4, seed=10).double(), samples(300, 4, shift=0.4, seed=11).double()
+    base = knn_kl_divergence(p, q, dtype=torch.float64)
+    exact = knn_kl_divergence(p * 2.0**-70, q * 2.0**-70, dtype=torch.float64)
+    assert float(exact) == float(base)  # power-of-two scaling is exact
+    for scale, offset, tol in ((1e-12, 0.0, 1e-10), (1e12, 0.0, 1e-10), (1.0, 100.0, 1e-6)):
+        moved = knn_kl_divergence(p * scale + offset, q * scale + offset, dtype=torch.float64)
+        assert abs(float(moved - base)) < tol
+    # float32 works at extreme scales too (inputs are rescaled by powers of two internally)
+    for scale in (1e-25, 1e25):
+        got = knn_kl_divergence(p * scale, q * scale)
+        assert abs(float(got) - float(base)) < 1e-4
+
+
+def _gaussian_case(d: int, kl: float, seeds: int = 5, n: int = 3000):
+    """p = N(0, I), q = N(mu, I) with |mu|^2 = 2 kl (mu spread evenly): KL(p||q) = kl."""
+    g = torch.Generator().manual_seed(1234 + d)
+    p = torch.randn(seeds, n, d, generator=g)
+    q = torch.randn(seeds, n, d, generator=g) + math.sqrt(2 * kl / d)
+    return p, q
+
+
+# measured with these seeds (5 per case), n = m = 3000, k = 3, Chebyshev:
+#   d=2: KL 0.5 -> 0.429..0.515, KL 2.0 -> 1.801..1.955
+#   d=4: KL 0.5 -> 0.399..0.462, KL 2.0 -> 1.581..1.683
+#   d=8: KL 0.5 -> 0.371..0.402, KL 2.0 -> 1.410..1.449
+# the asserted windows below hold these with a margin of >= 0.05 on each side
+GAUSSIAN_BOUNDS = {
+    (2, 0.5): (0.37, 0.57),
+    (2, 2.0): (1.70, 2.05),
+    (4, 0.5): (0.34, 0.52),
+    (4, 2.0): (1.50, 1.75),
+    (8, 0.5): (0.31, 0.46),
+    (8, 2.0): (1.33, 1.52),
+}
+
+
+@pytest.mark.parametrize(("d", "kl"), sorted(GAUSSIAN_BOUNDS))
+def test_accuracy_against_closed_form_gaussian_kl(d, kl):
+    """The estimator is biased low for a large KL, more so in higher d (the ranges measured over
+    5 seeds at n = m = 3000, k = 3, Chebyshev are in the comment above ``GAUSSIAN_BOUNDS``; e.g.
+    d = 4: true 0.5 -> 0.40..0.46, true 2.0 -> 1.58..1.68). Every seed must fall in the window."""
+    lo, hi = GAUSSIAN_BOUNDS[(d, kl)]
+    est = knn_kl_divergence(*_gaussian_case(d, kl))
+    assert float(est.min()) > lo and float(est.max()) < hi, est
+
+
+@pytest.mark.parametrize("d", [2, 4, 8])
+def test_same_distribution_is_near_zero(d):
+    """KL(p || an independent resample of p): measured -0.03..0.03 over 5 seeds, n = m = 3000."""
+    est = knn_kl_divergence(*_gaussian_case(d, 0.0))
+    assert float(est.abs().max()) < 0.08, est
+
+
+def test_jitter_and_duplicates():
+    p = samples(300, 2, seed=12)
+    q = samples(300, 2, shift=0.5, seed=13)
+    a = knn_kl_divergence(p, q, jitter=1e-3, generator=torch.Generator().manual_seed(0))
+    b = knn_kl_divergence(p, q, jitter=1e-3, generator=torch.Generator().manual_seed(0))
+    c = knn_kl_divergence(p, q, jitter=1e-3, generator=torch.Generator().manual_seed(1))
+    assert torch.equal(a, b) and not torch.equal(a, c)
+    assert torch.equal(knn_kl_divergence(p, q, jitter=0.0), knn_kl_divergence(p, q))
+    # k + 1 copies of a point: rho = 0, clipped at 1e-30 as in the reference (a huge estimate)
+    dup = torch.cat([p, p[:1].expand(4, 2)])
+    est = knn_kl_divergence(dup, q)
+    assert math.isfinite(float(est))
+    assert abs(float(est) - ckdtree_kl(dup.double().numpy(), q.double().numpy())) < 1e-4
+    # the reference's own noise (1e-10 U[0,1)) in float64 resolves the duplicates
+    noisy = knn_kl_divergence(
+        dup.double(),
+        q.double(),
+        jitter=1e-10,
+        dtype=torch.float64,
+        generator=torch.Generator().manual_seed(0),
+    )
+    assert float(noisy) < float(est)
+
+
+def test_not_differentiable_and_leaves_inputs_alone():
+    p = samples(100, 3, seed=14).requires_grad_()
+    q = samples(100, 3, seed=15)
+    before = p.detach().clone()
+    out = knn_kl_divergence(p, q)
+    assert not out.requires_grad
+    assert torch.equal(p.detach(), before)
+
+
+BAD_KNN = [
+    (dict(p=torch.zeros(10)), "p must have shape"),
+    (dict(q=torch.zeros(10)), "q must have shape"),
+    (dict(p=[[0.0, 1.0]]), "p must be a torch.Tensor"),
+    (dict(q=torch.zeros(20, 3)), "same number of coordinates"),
+    (dict(p=torch.zeros(2, 20, 2), q=torch.zeros(3, 20, 2)), "do not broadcast"),
+    (dict(p=torch.full((20, 2), math.nan)), "p contains NaN"),
+    (dict(q=torch.full((20, 2), math.inf)), "q contains NaN or infinite"),
+    (dict(p=torch.zeros(3, 2)), "p needs more than k=3"),
+    (dict(q=torch.zeros(2, 2)), "q needs at least k=3"),
+    (dict(k=0), "k must be an int >= 1"),
+    (dict(k=2.0), "k must be an int"),
+    (dict(metric="manhattan"), "metric must be"),
+    (dict(chunk_size=0), "chunk_size must be"),
+    (dict(jitter=-1.0), "jitter must be"),
+    (dict(jitter=math.nan), "jitter must be"),
+    (dict(generator=0), "generator must be"),
+    (dict(dtype=torch.float16), "dtype must be"),
+    (dict(p=torch.zeros(20, 2, dtype=torch.complex64)), "p must be a real tensor"),
+]
+
+
+@pytest.mark.parametrize(("kwargs", "match"), BAD_KNN)
+def test_knn_bad_inputs_raise(kwargs, match):
+    args = dict(p=samples(20, 2), q=samples(20, 2, seed=1)) | kwargs
+    with pytest.raises(ValueError, match=match):
+        knn_kl_divergence(**args)
+
+
+def test_smallest_selection_helper():
+    """The tournament selection equals sorting (floats with ties, int64 keys, odd sizes)."""
+    g = torch.Generator().manual_seed(0)
+    for s in (1, 2, 3, 5, 8, 13, 96, 97):
+        for k in range(1, min(s, 5) + 1):
+            x = torch.randint(0, 7, (s, 11), generator=g).float()
+            assert torch.equal(divergence._smallest(x, k), x.sort(0).values[:k])
+            keys = torch.randint(0, 2**40, (s, 11), generator=g)
+            assert torch.equal(divergence._smallest(keys, k), keys.sort(0).values[:k])
+
+
+# ---------------------------------------------------------------------------------------------
+# KDE
+
+
+def scipy_kde_kl(p: np.ndarray, q: np.ndarray, bandwidth="scott") -> float:
+    """mean(log p_loo(x) - log q(x)) with scipy.stats.gaussian_kde; the leave-one-out density is
+    (n * p(x_i) - K(0)) / (n - 1), K(0) the kernel's peak height."""
+    n = p.shape[0]
+    kp = stats.gaussian_kde(p.T, bw_method=bandwidth)
+    kq = stats.gaussian_kde(q.T, bw_method=bandwidth)
+    peak = 1.0 / math.sqrt(np.linalg.det(2 * math.pi * kp.covariance))
+    log_p_loo = np.log((n * kp.evaluate(p.T) - peak) / (n - 1))
+    return float(np.mean(log_p_loo - kq.logpdf(p.T)))
+
+
+@pytest.mark.parametrize("bandwidth", ["scott", "silverman", 0.3])
+def test_kde_matches_scipy(bandwidth):
+    p = samples(2, 400, 3, seed=20)
+    q = samples(2, 300, 3, shift=0.4, seed=21) * 1.3
+    expected = torch.tensor(
+        [scipy_kde_kl(p[i].double().numpy(), q[i].double().numpy(), bandwidth) for i in range(2)],
+        dtype=torch.float64,
+    )
+    got64 = kde_kl_divergence(p, q, bandwidth, dtype=torch.float64)
+    torch.testing.assert_close(got64, expected, rtol=0, atol=1e-9)
+    got = kde_kl_divergence(p, q, bandwidth)
+    assert got.dtype == torch.float32
+    torch.testing.assert_close(got.double(), expected, rtol=0, atol=1e-4)
+    # chunking and broadcasting do not change it
+    torch.testing.assert_close(
+        kde_kl_divergence(p, q, bandwidth, chunk_size=7, dtype=torch.float64),
+        got64,
+        rtol=0,
+        atol=1e-12,
+    )
+    shared = kde_kl_divergence(p[0], q, bandwidth, dtype=torch.float64)
+    torch.testing.assert_close(shared[0], got64[0], rtol=0, atol=1e-12)
+
+
+def test_kde_gaussian_accuracy():
+    """d = 2, n = m = 3000, Scott: true KL 0.5 -> measured 0.49..0.52; true 0 -> -0.01..0.01."""
+    est = kde_kl_divergence(*_gaussian_case(2, 0.5))
+    assert float(est.min()) > 0.43 and float(est.max()) < 0.58, est
+    zero = kde_kl_divergence(*_gaussian_case(2, 0.0))
+    assert float(zero.abs().max()) < 0.05, zero
+
+
+BAD_KDE = [
+    (dict(p=torch.zeros(1, 2)), "p needs at least 2 points"),
+    (dict(q=torch.zeros(1, 2)), "q needs at least 2 points"),
+    (dict(bandwidth="wide"), "bandwidth must be"),
+    (dict(bandwidth=0.0), "bandwidth must be finite and > 0"),
+    (dict(bandwidth=True), "bandwidth must be"),
+    (dict(q=torch.zeros(20, 2)), "covariance of q is singular"),
+    (dict(p=torch.ones(20, 2)), "covariance of p is singular"),
+    (dict(chunk_size=-1), "chunk_size must be"),
+    (dict(q=torch.zeros(20, 4)), "same number of coordinates"),
+]
+
+
+@pytest.mark.parametrize(("kwargs", "match"), BAD_KDE)
+def test_kde_bad_inputs_raise(kwargs, match):
+    args = dict(p=samples(20, 2), q=samples(20, 2, seed=1)) | kwargs
+    with pytest.raises(ValueError, match=match):
+        kde_kl_divergence(**args)
+
+
+def test_docstring_examples_run():
+    failures, tried = doctest.testmod(divergence, optionflags=doctest.ELLIPSIS)
+    assert tried > 0 and failures == 0

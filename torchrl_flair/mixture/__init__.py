@@ -1,0 +1,36 @@
+"""The mixture search: explain a demonstration as a mixture of the prototypes FLAIR already has.
+
+:func:`optimize_mixture` tries candidate weights in batched rounds and keeps the one whose
+rollouts are closest (k-NN KL) to the demonstration; :class:`MixtureResult` is its outcome and
+checkpoint; strategies (:class:`ReferenceStrategy`, :class:`GaussianProcessStrategy`,
+:class:`DirichletCEMStrategy`) pick the candidates; :class:`BatchedMixtureRollout` is the
+default, replaceable rollout factory.
+"""
+
+from torchrl_flair.mixture.result import RESULT_FORMAT, MixtureCandidate, MixtureResult
+from torchrl_flair.mixture.search import BatchedMixtureRollout, MixtureRollout, optimize_mixture
+from torchrl_flair.mixture.strategies import (
+    STRATEGIES,
+    DirichletCEMStrategy,
+    GaussianProcessStrategy,
+    ReferenceStrategy,
+    SearchStrategy,
+    make_strategy,
+    round_generator,
+)
+
+__all__ = [
+    "RESULT_FORMAT",
+    "STRATEGIES",
+    "BatchedMixtureRollout",
+    "DirichletCEMStrategy",
+    "GaussianProcessStrategy",
+    "MixtureCandidate",
+    "MixtureResult",
+    "MixtureRollout",
+    "ReferenceStrategy",
+    "SearchStrategy",
+    "make_strategy",
+    "optimize_mixture",
+    "round_generator",
+]

@@ -1,0 +1,437 @@
+"""The mixture search: :func:`optimize_mixture` and its default rollout factory.
+
+FLAIR explains a new demonstration as a mixture of the prototypes it has when some weights ``w``
+make the mixture policy's state distribution close to the demonstration's
+(``FLAIR_REFERENCE.md`` §2.5): it tries candidate weights, rolls each one out for
+``mix_repeats`` episodes, estimates ``KL(demonstration states ‖ rollout states)`` with the
+k-NN estimator (k = 3, Chebyshev; §2.6) and keeps the best, stopping early once a KL is below
+``epsilon``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torch import Tensor
+from torchrl.envs import TransformedEnv
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from tqdm.auto import tqdm
+
+from torchrl_flair.envs import env_info, make_env
+from torchrl_flair.mixture.result import MixtureResult
+from torchrl_flair.mixture.strategies import SearchStrategy, make_strategy, round_generator
+from torchrl_flair.modules.mixture_policy import (
+    MixturePolicy,
+    MixtureWeightsPrimer,
+    check_mixture_weights,
+)
+from torchrl_flair.modules.policy_bank import PolicyBank
+
+__all__ = ["BatchedMixtureRollout", "MixtureRollout", "optimize_mixture"]
+
+_STREAM_ENV = 1  # round_generator stream of the per-round rollout seed
+
+
+@runtime_checkable
+class MixtureRollout(Protocol):
+    """What :func:`optimize_mixture` needs to evaluate candidates: weights in, states out.
+
+    ``rollout(weights, seed=s)`` runs one episode of ``horizon`` steps per row of ``weights``
+    ``[N, M]`` (the mixture policy of that row) and returns the visited states
+    ``[N, horizon, observation_dim]``. The same ``(weights, seed)`` must give the same states.
+    :class:`BatchedMixtureRollout` is the local default; a distributed collector can take its
+    place without touching the search.
+    """
+
+    observation_dim: int
+    horizon: int
+
+    def __call__(self, weights: Tensor, *, seed: int) -> Tensor: ...
+
+
+class BatchedMixtureRollout:
+    """Evaluates mixture weights in one in-process batched env, one row of weights per env.
+
+    Each call builds (once per batch size, then cached) ``make_env(env_name, num_envs=N)``
+    wrapped with a :class:`~torchrl_flair.modules.MixtureWeightsPrimer`, sets the per-env
+    weights, seeds the env and the policy noise from ``seed``, and runs one
+    ``env.rollout(horizon, MixturePolicy(bank), break_when_any_done=False)`` under
+    ``ExplorationType.RANDOM`` (the reference samples its mixture actions during the search).
+
+    Args:
+        env_name: a :func:`~torchrl_flair.envs.make_env` name.
+        bank: the prototypes.
+
+    Keyword Args:
+        horizon: steps per episode (default: the env's reference T).
+        protocol: the env protocol (default: the env's default).
+        device: env and policy device. Default ``"cpu"``.
+        env_kwargs: extra :func:`~torchrl_flair.envs.make_env` options.
+        policy_kwargs: extra :class:`~torchrl_flair.modules.MixturePolicy` options.
+
+    Examples:
+        >>> import torch
+        >>> from flair_envs.experts import inverted_pendulum_styles
+        >>> from torchrl_flair.mixture import BatchedMixtureRollout
+        >>> from torchrl_flair.modules import PolicyBank
+        >>> rollout = BatchedMixtureRollout(
+        ...     "InvertedPendulum", PolicyBank(inverted_pendulum_styles(2)), horizon=50)
+        >>> states = rollout(torch.tensor([[1.0, 0.0], [0.5, 0.5]]), seed=0)
+        >>> states.shape, torch.equal(states, rollout(torch.tensor([[1.0, 0], [0.5, 0.5]]), seed=0))
+        (torch.Size([2, 50, 4]), True)
+    """
+
+    def __init__(
+        self,
+        env_name: str,
+        bank: PolicyBank,
+        *,
+        horizon: int | None = None,
+        protocol: str | None = None,
+        device: str | torch.device = "cpu",
+        env_kwargs: dict[str, Any] | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+    ) -> None:
+        info = env_info(env_name)
+        self.env_name = env_name
+        self.horizon = int(info.horizon if horizon is None else horizon)
+        if self.horizon < 1:
+            raise ValueError(f"horizon must be >= 1, got {horizon}")
+        self.protocol = info.default_protocol if protocol is None else protocol
+        self.device = torch.device(device)
+        self.env_kwargs = dict(env_kwargs or {})
+        self.bank = bank
+        self._noise = torch.Generator(device=self.device)
+        self.policy = MixturePolicy(bank, generator=self._noise, **(policy_kwargs or {}))
+        self._envs: dict[int, tuple[TransformedEnv, MixtureWeightsPrimer]] = {}
+        self.observation_dim = int(self._env(1)[0].observation_spec["observation"].shape[-1])
+
+    def _env(self, n: int) -> tuple[TransformedEnv, MixtureWeightsPrimer]:
+        if n not in self._envs:
+            if len(self._envs) >= 3:  # full rounds, the last short round, and the probe
+                old, _ = self._envs.pop(next(iter(self._envs)))  # the oldest
+                old.close()
+            base = make_env(
+                self.env_name,
+                num_envs=n,
+                horizon=self.horizon,
+                protocol=self.protocol,
+                device=self.device,
+                batched=True,
+                **self.env_kwargs,
+            )
+            m = len(self.bank)
+            primer = MixtureWeightsPrimer(torch.full((n, m), 1.0 / m, device=self.device))
+            self._envs[n] = (TransformedEnv(base, primer), primer)
+        return self._envs[n]
+
+    @torch.no_grad()
+    def __call__(self, weights: Tensor, *, seed: int) -> Tensor:
+        """Visited states ``[N, horizon, d]`` of one episode per row of ``weights`` ``[N, M]``."""
+        env, primer = self._env(int(weights.shape[0]))
+        primer.set_weights(weights.to(self.device, torch.float32))
+        env_seed = int(torch.randint(2**31 - 1, (1,), generator=round_generator(seed, 0, 0)))
+        env.set_seed(env_seed)
+        self._noise.manual_seed(env_seed + 1)
+        with set_exploration_type(ExplorationType.RANDOM):
+            td = env.rollout(self.horizon, self.policy, break_when_any_done=False)
+        return td["observation"]
+
+    def close(self) -> None:
+        """Closes the cached envs."""
+        for env, _ in self._envs.values():
+            env.close()
+        self._envs.clear()
+
+
+def _demo_states(demonstration: TensorDictBase | Tensor) -> tuple[Tensor, int | None]:
+    """``(states [n, d], T or None)`` of a demonstration TensorDict or a state tensor."""
+    if isinstance(demonstration, TensorDictBase):
+        if "observation" not in demonstration.keys():
+            raise KeyError("the demonstration TensorDict has no 'observation' entry")
+        obs = demonstration.get("observation")
+        if demonstration.batch_dims < 1:
+            raise ValueError("the demonstration TensorDict needs a batch size [R, T] or [T]")
+        steps: int | None = int(demonstration.batch_size[-1])
+    elif isinstance(demonstration, Tensor):
+        obs, steps = demonstration, None
+    else:
+        raise TypeError(
+            "demonstration must be a TensorDict [R, T] with 'observation' or a state tensor "
+            f"[..., d], got {type(demonstration).__name__} (for a DemonstrationSet, pass demos[i])"
+        )
+    if obs.ndim < 2 or not obs.is_floating_point():
+        raise ValueError(
+            f"demonstration states must be a float tensor [..., n, d], got {obs.dtype} "
+            f"{tuple(obs.shape)}"
+        )
+    states = obs.reshape(-1, obs.shape[-1])
+    if not bool(torch.isfinite(states).all()):
+        raise ValueError("demonstration states contain NaN or inf")
+    return states, steps
+
+
+def _check_positive_int(name: str, value: Any, minimum: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
+        raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def _default_kl(k: int) -> Callable[[Tensor, Tensor], Tensor]:
+    from torchrl_flair.divergence import knn_kl_divergence
+
+    def kl(p: Tensor, q: Tensor) -> Tensor:
+        return knn_kl_divergence(p, q, k=k, metric="chebyshev")
+
+    return kl
+
+
+def optimize_mixture(
+    demonstration: TensorDictBase | Tensor,
+    bank: PolicyBank,
+    env_name: str | None = None,
+    *,
+    epsilon: float,
+    max_episodes: int,
+    mix_repeats: int = 3,
+    num_envs: int = 30,
+    strategy: str | SearchStrategy = "reference",
+    seed: int = 0,
+    horizon: int | None = None,
+    protocol: str | None = None,
+    k: int = 3,
+    history: MixtureResult | dict[str, Any] | None = None,
+    rollout: MixtureRollout | None = None,
+    callback: Callable[[MixtureResult], None] | None = None,
+    progress: bool = True,
+    device: str | torch.device = "cpu",
+) -> MixtureResult:
+    """Searches mixture weights of ``bank`` whose rollouts best match ``demonstration``.
+
+    FLAIR's mixture optimisation (Chen et al., CoRL 2022, https://arxiv.org/abs/2209.11908;
+    ``FLAIR_REFERENCE.md`` §2.5). The search runs in rounds. Each round the strategy proposes
+    ``C = num_envs // mix_repeats`` candidate weight vectors (fewer in a last round cut by the
+    budget); all ``C × mix_repeats`` episodes run in one batched rollout, candidate ``c``'s
+    ``mix_repeats`` episodes are concatenated into ``q_c`` ``[mix_repeats·T, d]`` and one batched
+    estimator call gives ``KL(p ‖ q_c)`` for every candidate, where ``p`` are the
+    demonstration's R·T states (the reference's "3T" expert states). The best candidate of the
+    whole search is kept. The search stops once the best KL is below ``epsilon``
+    (``stopped_early``) or when the next candidate would exceed ``max_episodes``. With one
+    prototype it only evaluates ``w = [1]``.
+
+    Strategies: ``"reference"`` (:class:`~torchrl_flair.mixture.ReferenceStrategy`: one-hots,
+    then ``u / Σ u`` with ``u ~ U[0, 1]^M``, as the authors' Garage code), ``"gp"``
+    (:class:`~torchrl_flair.mixture.GaussianProcessStrategy`: one-hots, then Bayesian
+    optimisation with batch Thompson sampling; the most sample-efficient), ``"cem"``
+    (:class:`~torchrl_flair.mixture.DirichletCEMStrategy`: one-hots, then a cross-entropy
+    search with a Dirichlet proposal), or any :class:`~torchrl_flair.mixture.SearchStrategy`.
+
+    Every round's randomness (proposals, env resets, policy noise) is derived from ``seed`` and
+    the round index alone, so the same seed gives the same history and a search resumed from
+    ``history=`` ends exactly as an uninterrupted one.
+
+    Args:
+        demonstration: a TensorDict ``[R, T]`` (or ``[T]``) with ``observation``, e.g.
+            ``demos[i]`` of a :class:`~torchrl_flair.data.DemonstrationSet`, or a state tensor
+            ``[..., d]``. All its states are used as the sample ``p``.
+        bank: the M prototypes.
+        env_name: a :func:`~torchrl_flair.envs.make_env` name (not needed with ``rollout=``).
+
+    Keyword Args:
+        epsilon: early-stop threshold on the KL (the reference's ``new_strategy_threshold``).
+        max_episodes: episode budget; must cover the one-hots, ``M × mix_repeats``. The
+            reference's ``grid_shots`` search is ``max_episodes = (M + grid_shots) ×
+            mix_repeats``.
+        mix_repeats: episodes per candidate. Default ``3`` (Garage).
+        num_envs: episodes per round (envs of the batched rollout); a multiple of
+            ``mix_repeats``. Default ``30`` (the rllab version's vectorised sampler).
+        strategy: ``"reference"`` (default), ``"gp"``, ``"cem"`` or a :class:`SearchStrategy`.
+        seed: the search seed.
+        horizon: steps per rollout episode. Default: the demonstration's T when it is a
+            TensorDict, otherwise the env's reference T. (With ``rollout=``, the rollout's own
+            ``horizon`` is used, as are its env settings; ``protocol`` and ``device`` are
+            ignored.)
+        protocol: the env protocol (default: the env's default).
+        k: neighbours of the k-NN estimator. Default ``3``.
+        history: a previous result of the same search (or its ``state_dict()``) to continue.
+        rollout: a :class:`MixtureRollout` to use instead of the local
+            :class:`BatchedMixtureRollout` (e.g. a distributed collector).
+        callback: called with the (partial) result after every round, e.g. to checkpoint
+            ``result.save(path)``; an exception it raises ends the search.
+        progress: show a tqdm bar with the best KL so far. Default ``True``.
+        device: where the default rollout runs. Default ``"cpu"``.
+
+    Returns:
+        A :class:`~torchrl_flair.mixture.MixtureResult` (best weights, KL, episodes, env steps,
+        ``stopped_early`` and the full history).
+
+    Raises:
+        ValueError: ``epsilon`` not positive and finite; ``mix_repeats``, ``num_envs`` or ``k``
+            out of range; ``max_episodes < M × mix_repeats``; an empty bank; demonstration
+            states that are non-finite, too few or of another dimension than the env's
+            observations; an unknown strategy; a ``history`` from a different search.
+        TypeError: a bank that is not a :class:`~torchrl_flair.modules.PolicyBank`, or a
+            demonstration of an unsupported type.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl.envs import TransformedEnv
+        >>> from flair_envs.experts import inverted_pendulum_styles
+        >>> from torchrl_flair.envs import make_env
+        >>> from torchrl_flair.mixture import optimize_mixture
+        >>> from torchrl_flair.modules import MixturePolicy, MixtureWeightsPrimer, PolicyBank
+        >>> bank = PolicyBank(inverted_pendulum_styles(3))
+        >>> env = TransformedEnv(make_env("InvertedPendulum", num_envs=3, seed=1, horizon=100),
+        ...                      MixtureWeightsPrimer(torch.tensor([0.0, 1.0, 0.0])))
+        >>> demo = env.rollout(100, MixturePolicy(bank), break_when_any_done=False)  # [3, 100]
+        >>> result = optimize_mixture(demo, bank, "InvertedPendulum", epsilon=0.5,
+        ...                           max_episodes=60, num_envs=15, progress=False)
+        >>> result.history[1].weights, result.stopped_early, result.episodes
+        ((0.0, 1.0, 0.0), True, 15)
+    """
+    if not isinstance(bank, PolicyBank):
+        raise TypeError(f"bank must be a PolicyBank, got {type(bank).__name__}")
+    m = len(bank)
+    if m == 0:
+        raise ValueError("the bank is empty: a mixture needs at least one prototype")
+    if isinstance(epsilon, bool) or not isinstance(epsilon, int | float | np.floating):
+        raise ValueError(f"epsilon must be a positive finite number, got {epsilon!r}")
+    if not (math.isfinite(float(epsilon)) and float(epsilon) > 0):
+        raise ValueError(f"epsilon must be a positive finite number, got {epsilon!r}")
+    epsilon = float(epsilon)
+    mix_repeats = _check_positive_int("mix_repeats", mix_repeats)
+    num_envs = _check_positive_int("num_envs", num_envs)
+    k = _check_positive_int("k", k)
+    max_episodes = _check_positive_int("max_episodes", max_episodes)
+    if num_envs % mix_repeats:
+        raise ValueError(
+            f"num_envs ({num_envs}) must be a multiple of mix_repeats ({mix_repeats}): every "
+            "candidate of a round gets mix_repeats envs"
+        )
+    if max_episodes < m * mix_repeats:
+        raise ValueError(
+            f"max_episodes ({max_episodes}) must cover the {m} one-hot candidates, i.e. be >= "
+            f"M × mix_repeats = {m * mix_repeats}"
+        )
+    search = make_strategy(strategy)
+    states, demo_steps = _demo_states(demonstration)
+    if states.shape[0] < k + 1:
+        raise ValueError(f"the demonstration needs more than k={k} states, got {states.shape[0]}")
+    if rollout is None:
+        if env_name is None:
+            raise ValueError("give env_name (or a rollout= factory)")
+        rollout = BatchedMixtureRollout(
+            env_name,
+            bank,
+            horizon=horizon if horizon is not None else demo_steps,
+            protocol=protocol,
+            device=device,
+        )
+    elif not isinstance(rollout, MixtureRollout):
+        raise TypeError("rollout must follow the MixtureRollout protocol")
+    if states.shape[-1] != rollout.observation_dim:
+        raise ValueError(
+            f"demonstration states have dim {states.shape[-1]} but the env's observations have "
+            f"dim {rollout.observation_dim}"
+        )
+    steps = int(rollout.horizon)
+    if mix_repeats * steps < k:
+        raise ValueError(f"mix_repeats × horizon = {mix_repeats * steps} is below k={k}")
+    config = {
+        "env": env_name if env_name is not None else getattr(rollout, "env_name", None),
+        "num_prototypes": m,
+        "strategy": search.config(),
+        "seed": int(seed),
+        "mix_repeats": mix_repeats,
+        "num_envs": num_envs,
+        "horizon": steps,
+        "k": k,
+        "demo_states": int(states.shape[0]),
+    }
+    result = _resume(history, config)
+    kl_fn = _default_kl(k)
+    p = states.to(device=torch.device(device), dtype=torch.float32)
+    per_round = num_envs // mix_repeats
+    bar = tqdm(
+        total=max_episodes,
+        initial=min(result.episodes, max_episodes),
+        unit="ep",
+        desc=f"mixture search ({search.name}, M={m})",
+        disable=not progress,
+        leave=False,
+        dynamic_ncols=True,
+    )
+    try:
+        while True:
+            if result.kl < epsilon:
+                result.stopped_early = True
+                break
+            if m == 1 and result.history:
+                break
+            budget = (max_episodes - result.episodes) // mix_repeats
+            n = min(1 if m == 1 else per_round, budget)
+            if n < 1:
+                break
+            weights = search.propose(
+                result.history,
+                num_prototypes=m,
+                num_candidates=n,
+                seed=int(seed),
+                round_index=result.rounds,
+            )
+            if weights.shape != (n, m):
+                raise RuntimeError(
+                    f"strategy {search.name!r} proposed {tuple(weights.shape)}, expected {(n, m)}"
+                )
+            check_mixture_weights(weights, m, name=f"weights proposed by {search.name!r}")
+            rollout_seed = int(torch.randint(2**31 - 1, (1,), generator=_round_gen(seed, result)))
+            visited = rollout(weights.repeat_interleave(mix_repeats, 0), seed=rollout_seed)
+            q = visited.reshape(n, mix_repeats * visited.shape[-2], visited.shape[-1])
+            kl = kl_fn(p, q.to(p.device, p.dtype))
+            result.add_round(
+                weights,
+                kl.detach().cpu(),
+                episodes=n * mix_repeats,
+                env_steps=n * mix_repeats * steps,
+            )
+            bar.update(min(result.episodes, max_episodes) - bar.n)
+            bar.set_postfix(best_kl=f"{result.kl:.4g}", rounds=result.rounds)
+            if callback is not None:
+                callback(result)
+    finally:
+        bar.close()
+    return result
+
+
+def _round_gen(seed: int, result: MixtureResult) -> torch.Generator:
+    return round_generator(int(seed), result.rounds, _STREAM_ENV)
+
+
+def _resume(
+    history: MixtureResult | dict[str, Any] | None, config: dict[str, Any]
+) -> MixtureResult:
+    if history is None:
+        return MixtureResult(config=config)
+    if isinstance(history, dict):
+        history = MixtureResult.from_state_dict(history)
+    elif isinstance(history, MixtureResult):
+        history = MixtureResult.from_state_dict(history.state_dict())  # never mutate the input
+    else:
+        raise TypeError(
+            f"history must be a MixtureResult or its state_dict(), got {type(history).__name__}"
+        )
+    old = history.config
+    diff = sorted(key for key in config if old.get(key) != config[key])
+    if diff:
+        details = ", ".join(f"{key}: {old.get(key)!r} -> {config[key]!r}" for key in diff)
+        raise ValueError(
+            f"history comes from a different search; a resumed search must keep its settings "
+            f"({details})"
+        )
+    history.stopped_early = False
+    return history
