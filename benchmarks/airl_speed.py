@@ -19,8 +19,8 @@ import time
 os.environ.setdefault("RL_WARNINGS", "0")
 os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
 
-import torch  # noqa: E402
-from _common import command_line, machine_info  # noqa: E402
+import torch
+from _common import command_line, machine_info
 
 
 def raw_rate(steps: int) -> float:
@@ -59,7 +59,10 @@ def main() -> None:
         repeats=3,
     )[0]
     cfg = AIRLConfig(
-        iterations=iters, train_horizon=horizon, eval_every=10_000, init_log_std=-0.5,
+        iterations=iters,
+        train_horizon=horizon,
+        eval_every=10_000,
+        init_log_std=-0.5,
         ppo=PPOConfig(num_envs=num_envs, minibatch_size=500, lr=1e-3),
     )
     trainer = AIRLTrainer(demo, "InvertedPendulum", cfg, seed=0, progress=False)
@@ -84,15 +87,19 @@ def main() -> None:
     loop = steps / wall
     print(f"# AIRL speed | {machine_info()}")
     print(f"# command: {command_line()}")
-    print(f"# batch: {num_envs} envs x {horizon} steps = {num_envs * horizon} steps/iteration, "
-          f"{iters} iterations")
+    print(
+        f"# batch: {num_envs} envs x {horizon} steps = {num_envs * horizon} steps/iteration, "
+        f"{iters} iterations"
+    )
     print(f"raw gymnasium IP (1 env)      {raw:10.0f} steps/s")
     print(f"AIRL loop (collect+D+PPO)     {loop:10.0f} steps/s  ({loop / raw:.2f}x raw)")
     for name, ts in phases.items():
         print(f"  {name:14s} median {statistics.median(ts):6.2f} s/iteration")
     collect = sum(phases["collect"])
-    print(f"collection alone              {steps / collect:10.0f} steps/s  "
-          f"({steps / collect / raw:.2f}x raw)")
+    print(
+        f"collection alone              {steps / collect:10.0f} steps/s  "
+        f"({steps / collect / raw:.2f}x raw)"
+    )
 
 
 if __name__ == "__main__":

@@ -15,4 +15,4 @@ def test_page_runs(page, capsys):
     blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
     assert blocks, f"no python blocks in {page}"
     namespace: dict = {}
-    exec(compile("\n".join(blocks), str(DOCS / page), "exec"), namespace)  # noqa: S102
+    exec(compile("\n".join(blocks), str(DOCS / page), "exec"), namespace)

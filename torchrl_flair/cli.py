@@ -43,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="runs/quickstart", help="output folder")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
-        "--airl-iterations", type=int, default=30, help="AIRL iterations of step 3 (0 skips it)"
+        "--airl-iterations", type=int, default=60, help="AIRL iterations of step 3 (0 skips it)"
     )
     p.set_defaults(fn=_quickstart)
     args = parser.parse_args(argv)

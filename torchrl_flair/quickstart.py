@@ -28,7 +28,7 @@ def _say(msg: str) -> None:
 
 
 def run_quickstart(
-    out: Path, *, seed: int = 0, airl_iterations: int = 30, mix_demo: int = 7
+    out: Path, *, seed: int = 0, airl_iterations: int = 60, mix_demo: int = 7
 ) -> dict[str, Any]:
     """Runs the three steps above; returns (and writes) the summary."""
     from flair_envs.experts import inverted_pendulum_styles
