@@ -117,12 +117,23 @@ def test_chunk_size_does_not_change_the_result(metric):
         torch.testing.assert_close(got, full, rtol=0, atol=0)
 
 
-def test_float64_path_on_float64_inputs():
-    p = samples(500, 3, seed=8).double() * 1e-3  # small values: float64 resolves them
+def test_float64_path_and_output_dtype():
+    p = samples(500, 3, seed=8).double() * 1e-3
     q = samples(400, 3, shift=0.1, seed=9).double() * 1e-3
+    expected = ckdtree_kl(p.numpy(), q.numpy())
     got = knn_kl_divergence(p, q, dtype=torch.float64)
     assert got.dtype == torch.float64
-    assert abs(float(got) - ckdtree_kl(p.numpy(), q.numpy())) < 1e-10
+    assert abs(float(got) - expected) < 1e-10
+    # default: float32 compute, output in the inputs' dtype (so callers can store it in place)
+    default = knn_kl_divergence(p, q)
+    assert default.dtype == torch.float64
+    assert abs(float(default) - expected) < 1e-6
+    assert knn_kl_divergence(p, q, dtype=torch.float32).dtype == torch.float32
+    assert knn_kl_divergence(p.half(), q.half()).dtype == torch.float32
+    assert knn_kl_divergence(p.float(), q).dtype == torch.float64  # promoted
+    assert kde_kl_divergence(p, q).dtype == torch.float64
+    out = torch.zeros(3, dtype=torch.float64)
+    out[[0, 2]] = knn_kl_divergence(p.expand(2, -1, -1), torch.stack([q, q]))
 
 
 def test_scale_and_translation_invariance():

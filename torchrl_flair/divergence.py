@@ -67,9 +67,11 @@ else:  # pragma: no cover - the binding exists in every torch 2.x; keep a plain 
 
 
 def _check_samples(
-    p: Tensor, q: Tensor, dtype: torch.dtype, fn: str
-) -> tuple[Tensor, Tensor, torch.Size]:
-    """Validates ``p``/``q`` and returns them in ``dtype`` plus the broadcast batch shape."""
+    p: Tensor, q: Tensor, dtype: torch.dtype | None, fn: str
+) -> tuple[Tensor, Tensor, torch.Size, torch.dtype]:
+    """Validates ``p``/``q``; returns them in the compute dtype (``dtype``, default float32),
+    the broadcast batch shape and the output dtype (``dtype``, default: the inputs' dtype if it
+    is float32/float64, else float32)."""
     for name, x in (("p", p), ("q", q)):
         if not isinstance(x, Tensor):
             raise ValueError(f"{fn}: {name} must be a torch.Tensor, got {type(x).__name__}")
@@ -87,8 +89,11 @@ def _check_samples(
             f"{fn}: p and q must have the same number of coordinates d, got p d={p.shape[-1]} "
             f"and q d={q.shape[-1]}"
         )
-    if dtype not in (torch.float32, torch.float64):
-        raise ValueError(f"{fn}: dtype must be torch.float32 or torch.float64, got {dtype}")
+    if dtype not in (None, torch.float32, torch.float64):
+        raise ValueError(f"{fn}: dtype must be None, torch.float32 or torch.float64, got {dtype}")
+    given = torch.promote_types(p.dtype, q.dtype)
+    out_dtype = dtype or (given if given in (torch.float32, torch.float64) else torch.float32)
+    dtype = dtype or torch.float32
     try:
         batch = torch.broadcast_shapes(p.shape[:-2], q.shape[:-2])
     except RuntimeError:
@@ -100,7 +105,7 @@ def _check_samples(
     for name, x in (("p", p), ("q", q)):
         if not bool(torch.isfinite(x).all()):
             raise ValueError(f"{fn}: {name} contains NaN or infinite values")
-    return p, q, batch
+    return p, q, batch, out_dtype
 
 
 _INT_DTYPES = (torch.int8, torch.int16, torch.int32, torch.int64, torch.uint8)
@@ -388,7 +393,7 @@ def knn_kl_divergence(
     chunk_size: int | None = None,
     jitter: float = 0.0,
     generator: torch.Generator | None = None,
-    dtype: torch.dtype = torch.float32,
+    dtype: torch.dtype | None = None,
 ) -> Tensor:
     r"""k-nearest-neighbour estimate of KL(p‖q) from samples, exactly as the FLAIR authors did.
 
@@ -426,7 +431,7 @@ def knn_kl_divergence(
 
     Threads: run it with one torch thread (``torch.set_num_threads(1)``, as the tests do). It
     issues many cache-sized ops; with more intra-op threads on a busy machine every op waits
-    for a descheduled thread (measured 10-50x slower with 2 threads on the shared 2-core box).
+    for a descheduled thread (measured 4-50x slower with 2 threads on the shared 2-core box).
 
     Args:
         p: samples of the first distribution, ``[..., n, d]`` (e.g. demonstration states).
@@ -444,10 +449,12 @@ def knn_kl_divergence(
         jitter: if > 0, add ``jitter * U[0, 1)`` noise to ``p`` first (the reference used
             ``1e-10``); default 0 (no noise, deterministic).
         generator: random generator for the jitter.
-        dtype: compute dtype, ``torch.float32`` (default, fast) or ``torch.float64``.
+        dtype: compute and output dtype, ``torch.float32`` or ``torch.float64``. Default:
+            compute in float32 (fast; ~1e-7 from a float64 computation) and return the result
+            in the inputs' dtype (float64 inputs give a float64 tensor).
 
     Returns:
-        The estimates, shape ``[...]`` (the broadcast batch shape), in ``dtype``.
+        The estimates, shape ``[...]`` (the broadcast batch shape).
 
     Raises:
         ValueError: on tensors that are not ``[..., points, d]``, mismatched ``d``, batch dims
@@ -478,7 +485,8 @@ def knn_kl_divergence(
         raise ValueError(f"{fn}: jitter must be a finite float >= 0, got {jitter!r}")
     if generator is not None and not isinstance(generator, torch.Generator):
         raise ValueError(f"{fn}: generator must be a torch.Generator, got {type(generator)}")
-    p, q, batch = _check_samples(p, q, dtype, fn)
+    p, q, batch, out_dtype = _check_samples(p, q, dtype, fn)
+    dtype = p.dtype
     n, d, m = p.shape[-2], p.shape[-1], q.shape[-2]
     if n <= k:
         raise ValueError(f"{fn}: p needs more than k={k} points, got n={n}")
@@ -505,8 +513,8 @@ def knn_kl_divergence(
     # logs and means in float64: cheap, and keeps float32 rounding out of the n-term sums
     log_rho = rho2.sqrt_().clamp_min_(clip).double().log_().mean(-1)
     log_nu = nu2.sqrt_().clamp_min_(clip[pair_p]).double().log_().mean(-1)
-    kl = (math.log(m) - math.log(n - 1) + d * (log_nu[inverse] - log_rho[p_of])).to(dtype)
-    return kl.view(batch).to(device)
+    kl = math.log(m) - math.log(n - 1) + d * (log_nu[inverse] - log_rho[p_of])
+    return kl.view(batch).to(device=device, dtype=out_dtype)
 
 
 def _kde_factor(fn: str, bandwidth: object, size: int, d: int) -> float:
@@ -587,7 +595,7 @@ def kde_kl_divergence(
     bandwidth: Literal["scott", "silverman"] | float = "scott",
     *,
     chunk_size: int | None = None,
-    dtype: torch.dtype = torch.float32,
+    dtype: torch.dtype | None = None,
 ) -> Tensor:
     r"""Gaussian-KDE plug-in estimate of KL(p‖q) from samples.
 
@@ -618,10 +626,11 @@ def kde_kl_divergence(
         chunk_size: query points of ``p`` evaluated at once per batch element (default: as
             many as keep ~16 MiB of kernel values over the whole batch). Does not change the
             result.
-        dtype: compute dtype, ``torch.float32`` (default) or ``torch.float64``.
+        dtype: compute and output dtype, ``torch.float32`` or ``torch.float64``. Default:
+            compute in float32 and return in the inputs' dtype.
 
     Returns:
-        The estimates, shape ``[...]``, in ``dtype``.
+        The estimates, shape ``[...]``.
 
     Raises:
         ValueError: on bad shapes, mismatched ``d``, non-broadcasting batch dims, NaN/inf
@@ -640,7 +649,7 @@ def kde_kl_divergence(
     fn = "kde_kl_divergence"
     if chunk_size is not None:
         chunk_size = _check_count(fn, "chunk_size", chunk_size, 1)
-    p, q, batch = _check_samples(p, q, dtype, fn)
+    p, q, batch, out_dtype = _check_samples(p, q, dtype, fn)
     n, d, m = p.shape[-2], p.shape[-1], q.shape[-2]
     if n < 2:
         raise ValueError(f"{fn}: p needs at least 2 points, got n={n}")
@@ -659,4 +668,4 @@ def kde_kl_divergence(
     chol_q, norm_q = _whitener(fn, "q", qs, fq)
     log_q = _kde_log_density(xs, qs, chol_q, norm_q, False, chunk_size).mean(-1)
     kl = log_p[p_of] - log_q[inverse]
-    return kl.view(batch).to(device)
+    return kl.view(batch).to(device=device, dtype=out_dtype)
