@@ -230,7 +230,7 @@ def simplex_figure(bank, demo, horizon: int, grid: int, budget: int, path: Path)
         for s, b in (("reference", budget), ("gp", budget // 4), ("cem", budget // 4))
     }
     x, y = _ternary(weights.numpy())
-    fig, ax = plt.subplots(figsize=(6.4, 5.6))
+    fig, ax = plt.subplots(figsize=(6.4, 6.2))
     z = np.log10(np.clip(kl.numpy(), 1e-2, None))
     tri = mtri.Triangulation(x, y)
     im = ax.tricontourf(tri, z, levels=20, cmap="viridis")
@@ -262,7 +262,14 @@ def simplex_figure(bank, demo, horizon: int, grid: int, budget: int, path: Path)
     ax.set_xlim(-0.05, 1.05)
     ax.set_ylim(-0.1, 0.95)
     ax.axis("off")
-    ax.legend(loc="upper left", fontsize=8, framealpha=0.85)
+    ax.legend(
+        loc="upper center",
+        bbox_to_anchor=(0.5, 0.0),
+        ncol=2,
+        fontsize=8,
+        facecolor="0.55",
+        framealpha=0.9,
+    )
     fig.suptitle(f"KL landscape, 3 IP styles, T={horizon}, R=3, mix_repeats=3", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -274,6 +281,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="tiny sizes, for a smoke run")
     parser.add_argument("--figures", action="store_true", help="also draw the simplex figure")
     parser.add_argument("--no-curves", action="store_true", help="skip (c)")
+    parser.add_argument("--no-throughput", action="store_true", help="skip (a) and (b)")
     parser.add_argument("--horizon", type=int, default=None, help="T (default 1000; quick 200)")
     parser.add_argument("--seeds", type=int, default=None, help="seeds for (c) (default 10)")
     parser.add_argument("--budget", type=int, default=None, help="reference episodes in (c)")
@@ -291,18 +299,19 @@ def main() -> None:
     print(f"# problem: {ENV}, styles {STYLES}, demo w={TRUE_W.tolist()}, R=3, T={horizon}")
     bank, demo = make_problem(horizon)
 
-    raw = raw_rate(5000 if args.quick else 20000, 1 if args.quick else 3)
-    print(f"\n(a)+(b) reference search, mix_repeats=3, {rounds} round(s) per row")
-    print(f"{'num_envs':>8s} {'steps/s':>10s} {'vs raw':>8s} {'KL share':>9s} {'rollout':>8s}")
-    print(f"{'raw 1':>8s} {raw:10.0f} {'1.00x':>8s}")
-    for n in sizes:
-        t = throughput(bank, demo, horizon, n, rounds)
-        print(
-            f"{n:8d} {t['steps_per_s']:10.0f} {t['steps_per_s'] / raw:7.2f}x "
-            f"{100 * t['kl']:8.1f}% {100 * t['rollout']:7.1f}%",
-            flush=True,
-        )
-    print("# goals: steps/s >= 0.5x raw; KL share < 10%")
+    if not args.no_throughput:
+        raw = raw_rate(5000 if args.quick else 20000, 1 if args.quick else 3)
+        print(f"\n(a)+(b) reference search, mix_repeats=3, {rounds} round(s) per row")
+        print(f"{'num_envs':>8s} {'steps/s':>10s} {'vs raw':>8s} {'KL share':>9s} {'rollout':>8s}")
+        print(f"{'raw 1':>8s} {raw:10.0f} {'1.00x':>8s}")
+        for n in sizes:
+            t = throughput(bank, demo, horizon, n, rounds)
+            print(
+                f"{n:8d} {t['steps_per_s']:10.0f} {t['steps_per_s'] / raw:7.2f}x "
+                f"{100 * t['kl']:8.1f}% {100 * t['rollout']:7.1f}%",
+                flush=True,
+            )
+        print("# goals: steps/s >= 0.5x raw; KL share < 10%")
 
     if not args.no_curves:
         print(
