@@ -39,3 +39,28 @@ def rate(fn: Callable[[], int], *, repeats: int = 3, min_time: float = 0.0) -> f
         n = fn()
         rates.append(n / (time.perf_counter() - start))
     return statistics.median(rates)
+
+
+def raw_gymnasium_rate(gym_id: str, steps: int, *, repeats: int = 3) -> float:
+    """Steps/s of one ``gym.make(gym_id)`` env (usual wrappers) with random actions.
+
+    The raw-simulator baseline every benchmark compares against; ``flair_envs`` is imported so
+    that ``flair_envs/InvertedPendulumRef-v0`` (the reference IP task) is registered.
+    """
+    import flair_envs  # noqa: F401 - registers the gymnasium ids
+    import gymnasium as gym
+
+    env = gym.make(gym_id)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+
+    def run() -> int:
+        for _ in range(steps):
+            _, _, term, trunc, _ = env.step(env.action_space.sample())
+            if term or trunc:
+                env.reset()
+        return steps
+
+    result = rate(run, repeats=repeats)
+    env.close()
+    return result

@@ -20,22 +20,11 @@ os.environ.setdefault("RL_WARNINGS", "0")
 os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
 
 import torch
-from _common import command_line, machine_info
+from _common import command_line, machine_info, raw_gymnasium_rate
 
 
 def raw_rate(steps: int) -> float:
-    import flair_envs  # noqa: F401
-    import gymnasium as gym
-
-    env = gym.make("flair_envs/InvertedPendulumRef-v0")
-    env.reset(seed=0)
-    env.action_space.seed(0)
-    start = time.perf_counter()
-    for _ in range(steps):
-        _, _, term, trunc, _ = env.step(env.action_space.sample())
-        if term or trunc:
-            env.reset()
-    return steps / (time.perf_counter() - start)
+    return raw_gymnasium_rate("flair_envs/InvertedPendulumRef-v0", steps, repeats=1)
 
 
 def main() -> None:

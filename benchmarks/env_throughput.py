@@ -19,7 +19,7 @@ os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
 
 import numpy as np
 import torch
-from _common import command_line, machine_info, rate
+from _common import command_line, machine_info, rate, raw_gymnasium_rate
 
 from torchrl_flair.envs import make_env
 
@@ -40,19 +40,7 @@ DEFAULT_ENVS = [
 
 def raw_rate(name: str, steps: int, repeats: int) -> float:
     if name in RAW_GYM:
-        import flair_envs  # noqa: F401
-        import gymnasium as gym
-
-        env = gym.make(RAW_GYM[name])
-        env.reset(seed=0)
-        env.action_space.seed(0)
-
-        def run() -> int:
-            for _ in range(steps):
-                _, _, term, trunc, _ = env.step(env.action_space.sample())
-                if term or trunc:
-                    env.reset()
-            return steps
+        return raw_gymnasium_rate(RAW_GYM[name], steps, repeats=repeats)
     else:
         from dm_control import suite
 

@@ -32,7 +32,7 @@ os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
 
 import numpy as np
 import torch
-from _common import command_line, machine_info, rate
+from _common import command_line, machine_info, raw_gymnasium_rate
 from torchrl.envs import TransformedEnv
 
 import torchrl_flair.divergence as divergence
@@ -61,21 +61,7 @@ def make_problem(horizon: int, seed: int = 11) -> tuple[PolicyBank, object]:
 
 
 def raw_rate(steps: int, repeats: int) -> float:
-    import flair_envs  # noqa: F401 - registers the gymnasium id
-    import gymnasium as gym
-
-    env = gym.make("flair_envs/InvertedPendulumRef-v0")
-    env.reset(seed=0)
-    env.action_space.seed(0)
-
-    def run() -> int:
-        for _ in range(steps):
-            _, _, term, trunc, _ = env.step(env.action_space.sample())
-            if term or trunc:
-                env.reset()
-        return steps
-
-    return rate(run, repeats=repeats)
+    return raw_gymnasium_rate("flair_envs/InvertedPendulumRef-v0", steps, repeats=repeats)
 
 
 class TimedRollout(BatchedMixtureRollout):
