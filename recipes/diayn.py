@@ -55,6 +55,7 @@ def run(cfg: DictConfig) -> dict:
     from safetensors.torch import save_file
 
     from torchrl_flair.data import DemonstrationSet
+    from torchrl_flair.data.validation import TRANSITION_KEYS
     from torchrl_flair.datasets import heterogeneity
     from torchrl_flair.diayn import DIAYNConfig, DIAYNTrainer, skill_rollout
 
@@ -102,15 +103,7 @@ def run(cfg: DictConfig) -> dict:
             seed=int(cfg.demos.seed),
         )
         result["skills"] = skill_summary(trainer, td)
-        keep = [
-            "observation",
-            "action",
-            ("next", "observation"),
-            ("next", "reward"),
-            ("next", "done"),
-            ("next", "terminated"),
-            ("next", "truncated"),
-        ]
+        keep = [k for k in TRANSITION_KEYS if k in td.keys(True, True)]
         demos = DemonstrationSet(
             env_name=cfg.env,
             horizon=horizon,

@@ -49,6 +49,8 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from torchrl_flair.data.validation import TRANSITION_KEYS
+
 ROOT = Path(__file__).resolve().parents[1]
 PREFIX = {"InvertedPendulum": "ip", "LunarLanderContinuous": "lunar", "dmc/cartpole-swingup": "cp"}
 SOURCES = ("experts", "mix", "test_trajectories")
@@ -57,15 +59,7 @@ DEFAULTS = {  # source -> (count, repeats)
     "mix": (100, 1),
     "test_trajectories": (100, 1),
 }
-KEEP = (
-    "observation",
-    "action",
-    ("next", "observation"),
-    ("next", "reward"),
-    ("next", "done"),
-    ("next", "terminated"),
-    ("next", "truncated"),
-)
+KEEP = TRANSITION_KEYS
 CHUNK = 100
 GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 

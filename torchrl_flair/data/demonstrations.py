@@ -36,8 +36,7 @@ from tensordict import TensorDict, TensorDictBase
 
 from torchrl_flair.data.validation import (
     GROUND_TRUTH_KEYS,
-    OPTIONAL_KEYS,
-    REQUIRED_KEYS,
+    TRANSITION_KEYS,
     DemonstrationFormatError,
     env_dims,
     key_name,
@@ -64,7 +63,7 @@ _DTYPES = {
     "bool": torch.bool,
 }
 _DTYPE_NAMES = {v: k for k, v in _DTYPES.items()}
-_KEEP_KEYS = (*REQUIRED_KEYS, *OPTIONAL_KEYS, *GROUND_TRUTH_KEYS)
+_KEEP_KEYS = (*TRANSITION_KEYS, *GROUND_TRUTH_KEYS)
 
 
 def _parse_key(name: str) -> str | tuple[str, ...]:

@@ -11,6 +11,7 @@ __all__ = [
     "GROUND_TRUTH_KEYS",
     "OPTIONAL_KEYS",
     "REQUIRED_KEYS",
+    "TRANSITION_KEYS",
     "DemonstrationFormatError",
     "env_dims",
     "key_name",
@@ -32,6 +33,8 @@ OPTIONAL_KEYS: tuple[NestedKey, ...] = (
     ("next", "terminated"),
     ("next", "truncated"),
 )
+#: Every per-step key a recorded demonstration keeps (required + optional), in order.
+TRANSITION_KEYS: tuple[NestedKey, ...] = REQUIRED_KEYS + OPTIONAL_KEYS
 #: Optional ground truth: ``strategy`` (int64 ``[R, T]``), ``mixture_weights`` (float ``[R, T, M]``
 #: on the simplex).
 GROUND_TRUTH_KEYS: tuple[NestedKey, ...] = ("strategy", "mixture_weights")
