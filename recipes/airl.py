@@ -99,6 +99,8 @@ def run(cfg: DictConfig) -> dict:
         "seconds_this_run": result.seconds,
         "train_minutes_total": trainer.elapsed / 60,
         "demo_kl_floor": trainer.kl_floor,
+        "demo_kl_standardized_floor": trainer.kl_standardized_floor,
+        "select_by": trainer.config.select_by,
         "demo_return": expert_return,
         "final": result.history[-1] if result.history else None,
         "best": result.best,

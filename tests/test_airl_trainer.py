@@ -62,9 +62,9 @@ def test_smoke(demo, tmp_path):
     assert trainer.iteration == 2 and result.env_steps == 2 * 2 * 40
     assert len(result.history) == 2
     h = result.history[-1]
-    assert set(h) >= {"iteration", "env_steps", "kl", "env_return", "disc_acc"}
-    assert torch.isfinite(torch.tensor(h["kl"]))
-    assert trainer.kl_floor is not None
+    assert set(h) >= {"iteration", "env_steps", "kl", "kl_standardized", "env_return", "disc_acc"}
+    assert torch.isfinite(torch.tensor([h["kl"], h["kl_standardized"]])).all()
+    assert trainer.kl_floor is not None and trainer.kl_standardized_floor is not None
     assert any((tmp_path / "tb").rglob("events.out.tfevents.*"))
 
 
@@ -178,3 +178,15 @@ def test_recipe_help_lists_knobs():
         check=True,
     )
     assert "LunarLanderContinuous" in out.stdout
+
+
+@pytest.mark.parametrize("select_by", ["kl", "kl_standardized"])
+def test_keep_best_selects_by_the_configured_figure(demo, select_by):
+    cfg = tiny_config(iterations=3, select_by=select_by)
+    result = AIRLTrainer(demo, "InvertedPendulum", cfg, seed=0, progress=False).train()
+    assert result.best[select_by] == min(h[select_by] for h in result.history)
+
+
+def test_select_by_must_be_known():
+    with pytest.raises(ValueError, match="select_by must be 'kl' or 'kl_standardized'"):
+        AIRLConfig(select_by="return")

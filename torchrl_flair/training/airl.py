@@ -59,7 +59,8 @@ class AIRLResult:
 
     Attributes:
         policy: the trained prototype (``forward(obs) -> (loc, scale)``); with
-            ``config.keep_best`` the snapshot of the lowest-KL evaluation.
+            ``config.keep_best`` the snapshot of the evaluation with the lowest
+            ``config.select_by``.
         reward: the learned state reward net (of the same snapshot).
         history: one dict per evaluation (iteration, env_steps, kl, env_return, ...).
         env_steps: training env steps spent.
@@ -80,20 +81,44 @@ def _kl(p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
     return knn_kl_divergence(p, q, k=3)
 
 
-def demo_kl_floor(demo: TensorDictBase) -> float:
-    """The demo's own held-out KL: trajectories 1..R-1 against trajectory R (noise floor)."""
+def _standardizer(demo: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+    states = demo["observation"].reshape(-1, demo["observation"].shape[-1])
+    return states.mean(0), states.std(0).clamp_min(1e-6)
+
+
+def demo_kl_floor(demo: TensorDictBase, *, standardized: bool = False) -> float:
+    """The demo's own held-out KL: trajectories 1..R-1 against trajectory R (noise floor).
+
+    Args:
+        demo: TensorDict ``[R, T]`` with ``observation``; ``R >= 2``.
+
+    Keyword Args:
+        standardized: estimate on demo-standardised states ``(s − μ_demo) / σ_demo``.
+    """
     obs = demo["observation"]
     if obs.shape[0] < 2:
         raise ValueError("the noise floor needs a demonstration with at least 2 trajectories")
+    if standardized:
+        loc, scale = _standardizer(demo)
+        obs = (obs - loc) / scale
     p = obs[:-1].reshape(-1, obs.shape[-1])
     return float(_kl(p, obs[-1]))
 
 
 @torch.no_grad()
-def policy_kl(demo: TensorDictBase, rollouts: TensorDictBase) -> tuple[float, torch.Tensor]:
-    """Mean over rollouts of KL(demo states ‖ rollout states) (reference §4.2)."""
+def policy_kl(
+    demo: TensorDictBase, rollouts: TensorDictBase, *, standardized: bool = False
+) -> tuple[float, torch.Tensor]:
+    """Mean over rollouts of KL(demo states ‖ rollout states) (reference §4.2).
+
+    With ``standardized=True`` both samples are first mapped by the demo's per-coordinate
+    standardisation ``(s − μ_demo) / σ_demo``.
+    """
     p = demo["observation"].reshape(-1, demo["observation"].shape[-1])
     q = rollouts["next", "observation"]  # [E, T, d], states after each step
+    if standardized:
+        loc, scale = _standardizer(demo)
+        p, q = (p - loc) / scale, (q - loc) / scale
     per = _kl(p.unsqueeze(0).expand(q.shape[0], *p.shape), q)
     return float(per.mean()), per
 
@@ -188,7 +213,11 @@ class AIRLTrainer:
         self.progress = progress
         self._logger = None
         self.best: dict[str, Any] | None = None  # {"record": ..., "policy": sd, "reward": sd}
-        self.kl_floor = demo_kl_floor(demonstration) if demonstration.batch_size[0] > 1 else None
+        has_floor = demonstration.batch_size[0] > 1
+        self.kl_floor = demo_kl_floor(demonstration) if has_floor else None
+        self.kl_standardized_floor = (
+            demo_kl_floor(demonstration, standardized=True) if has_floor else None
+        )
 
     # -- pieces ----------------------------------------------------------------------------
     def _reward_inputs(self, obs: torch.Tensor) -> torch.Tensor:
@@ -238,7 +267,8 @@ class AIRLTrainer:
 
     @torch.no_grad()
     def evaluate(self, episodes: int | None = None) -> dict[str, float]:
-        """KL(demo ‖ policy) and env return over ``episodes`` reference-protocol rollouts."""
+        """KL(demo ‖ policy) (raw and demo-standardised states) and env return over ``episodes``
+        reference-protocol rollouts."""
         n = int(episodes or self.config.eval_episodes)
         env = make_env(
             self.env_name,
@@ -254,7 +284,12 @@ class AIRLTrainer:
             td = env.rollout(self.demo_horizon, actor, break_when_any_done=False)[:n]
         env.close()
         kl, _ = policy_kl(self.demo, td)
-        return {"kl": kl, "env_return": float(td["next", "reward"].sum((-2, -1)).mean())}
+        kl_std, _ = policy_kl(self.demo, td, standardized=True)
+        return {
+            "kl": kl,
+            "kl_standardized": kl_std,
+            "env_return": float(td["next", "reward"].sum((-2, -1)).mean()),
+        }
 
     # -- loop ------------------------------------------------------------------------------
     def train(self, iterations: int | None = None) -> AIRLResult:
@@ -304,13 +339,15 @@ class AIRLTrainer:
                         "disc_acc": 0.5 * (d_stats["expert_acc"] + d_stats["policy_acc"]),
                     }
                     self.history.append(record)
-                    if self.best is None or ev["kl"] < self.best["record"]["kl"]:
+                    key = cfg.select_by
+                    best = None if self.best is None else self.best["record"]
+                    if best is None or key not in best or ev[key] < best[key]:
                         self.best = {
                             "record": dict(record),
                             "policy": {k: v.clone() for k, v in self.policy.state_dict().items()},
                             "reward": {k: v.clone() for k, v in self.reward.state_dict().items()},
                         }
-                    scalars.update({"eval/kl": ev["kl"], "eval/env_return": ev["env_return"]})
+                    scalars.update({f"eval/{k}": v for k, v in ev.items()})
                     bar.set_postfix(kl=f"{ev['kl']:.3g}", ret=f"{ev['env_return']:.4g}")
                 self._log(scalars)
                 bar.update(1)

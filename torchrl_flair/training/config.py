@@ -43,6 +43,13 @@ class AIRLConfig:
         keep_best: return the policy and reward of the evaluation with the lowest KL (AIRL's
             adversarial game does not converge monotonically; the demo is at hand, so model
             selection by the same KL FLAIR uses is free). ``False`` returns the last ones.
+        select_by: the evaluation figure ``keep_best`` minimises. ``"kl"``: KL(demo ‖ policy)
+            on raw states (the reference's metric, always reported). ``"kl_standardized"``: the
+            same estimator on demo-standardised states ``(s − μ_demo) / σ_demo`` (also always
+            reported, as ``kl_standardized``). Chebyshev k-NN on raw IP states is dominated by
+            the velocity terms and barely sees a pole that is held steadier than the demo's;
+            after standardisation every coordinate counts, so this choice keeps snapshots whose
+            spread matches the demonstrator's.
         ppo: the generator's :class:`~torchrl_flair.training.PPOConfig`.
     """
 
@@ -64,6 +71,7 @@ class AIRLConfig:
     checkpoint_every: int = 10
     normalize_reward_inputs: bool = True
     keep_best: bool = True
+    select_by: str = "kl"
     ppo: PPOConfig = field(default_factory=PPOConfig)
 
     def __post_init__(self) -> None:
@@ -84,6 +92,8 @@ class AIRLConfig:
             raise ValueError(f"AIRLConfig.train_horizon must be >= 1, got {self.train_horizon}")
         if not 0.0 <= self.fusion_fraction < 1.0:
             raise ValueError(f"fusion_fraction must be in [0, 1), got {self.fusion_fraction}")
+        if self.select_by not in ("kl", "kl_standardized"):
+            raise ValueError(f"select_by must be 'kl' or 'kl_standardized', got {self.select_by!r}")
         if not self.disc_lr > 0:
             raise ValueError(f"disc_lr must be > 0, got {self.disc_lr}")
         self.reward_hidden = tuple(int(h) for h in self.reward_hidden)

@@ -18,11 +18,10 @@ from dataclasses import asdict, dataclass, field
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
-from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor, ValueOperator
+from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
@@ -83,7 +82,9 @@ def prototype_actor(prototype: nn.Module, *, spec=None) -> ProbabilisticActor:
 
     The actor reads ``observation`` and writes ``loc``, ``scale``, ``action`` and
     ``action_log_prob`` (an independent Normal over action dims; no tanh: the env clips).
-    Under ``ExplorationType.DETERMINISTIC`` the action is the mean.
+    Under ``ExplorationType.DETERMINISTIC`` (and outside any exploration context) the action is
+    the mean. The same wrapper as :func:`flair_envs.experts.expert_actor` (scripted experts and
+    learned prototypes share the ``(loc, scale)`` contract).
 
     Examples:
         >>> import torch
@@ -95,14 +96,9 @@ def prototype_actor(prototype: nn.Module, *, spec=None) -> ProbabilisticActor:
         >>> td["action"].shape, td["action_log_prob"].shape
         (torch.Size([2, 1]), torch.Size([2]))
     """
-    module = TensorDictModule(prototype, in_keys=["observation"], out_keys=["loc", "scale"])
-    return ProbabilisticActor(
-        module,
-        in_keys=["loc", "scale"],
-        distribution_class=IndependentNormal,
-        return_log_prob=True,
-        spec=spec,
-    )
+    from flair_envs.experts import expert_actor  # one Gaussian-actor wrapper for both
+
+    return expert_actor(prototype, spec=spec, deterministic_by_default=True)
 
 
 class PPOGenerator(nn.Module):

@@ -27,6 +27,7 @@ airl:
   init_log_std: -0.5
   fusion_capacity: 100000
   fusion_fraction: 0.5
+  select_by: kl            # keep the snapshot with the lowest "kl" (raw states) or "kl_standardized"
   eval_every: 10
   eval_episodes: 3
   checkpoint_every: 10
