@@ -101,6 +101,7 @@ def run(cfg: DictConfig) -> dict:
             repeats=reps,
             horizon=horizon,
             seed=int(cfg.demos.seed),
+            deterministic=bool(cfg.demos.get("deterministic", False)),
         )
         result["skills"] = skill_summary(trainer, td)
         keep = [k for k in TRANSITION_KEYS if k in td.keys(True, True)]
@@ -110,6 +111,7 @@ def run(cfg: DictConfig) -> dict:
             metadata={
                 "source": "diayn",
                 "protocol": dcfg.protocol,
+                "actions": "mean" if cfg.demos.get("deterministic", False) else "sampled",
                 "seed": int(cfg.seed),
                 "frames": trainer.frames,
                 "policy": "policy.safetensors (skill-conditioned actor)",

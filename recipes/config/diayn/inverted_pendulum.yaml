@@ -15,6 +15,7 @@ demos:
   repeats: 3
   horizon: 1000
   seed: 2000
+  deterministic: false   # record the skills' mean actions (true) or sampled ones (false)
   out: null             # default out_dir/demos; torchrl_flair/datasets/ip_diayn to ship it
 diayn:
   n_skills: 10

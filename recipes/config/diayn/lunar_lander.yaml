@@ -1,5 +1,6 @@
-# DIAYN skills on LunarLanderContinuous. NOT run to completion on the 2-core box (budget):
-# the DIAYN notes estimate 300-500k frames; this config is the starting point.
+# DIAYN skills on LunarLanderContinuous: the shipped lunar_diayn set comes from this config
+# (400k frames, 0.4 updates per frame, 2x64 nets: ~1 h on one thread of the 2-core box; the
+# DIAYN notes' 300-500k frames with 2x128 nets would take 2-3 h here).
 # Run: python recipes/diayn.py --config-name lunar_lander
 # Training uses the *standard* protocol (episodes end at crash/rest, T<=500): under the reference
 # protocol gymnasium pays +-100 per step after landing/crashing, which would swamp r_z.
@@ -17,19 +18,20 @@ demos:
   repeats: 3
   horizon: 500
   seed: 2000
+  deterministic: true   # record the skills' mean actions (true) or sampled ones (false)
   out: null
 diayn:
   n_skills: 10
-  total_frames: 300000
+  total_frames: 400000
   num_envs: 10
   frames_per_batch: 200
   train_horizon: 500
   protocol: standard
   init_random_frames: 5000
-  utd: 0.5
+  utd: 0.4
   batch_size: 256
-  hidden: [128, 128]
-  disc_hidden: [128, 128]
+  hidden: [64, 64]
+  disc_hidden: [64, 64]
   obs_scale: null
   lr: 0.0003
   disc_lr: 0.0003
@@ -38,7 +40,7 @@ diayn:
   alpha: 0.1
   task_reward_weight: 0.1
   skill_reward_weight: 1.0
-  eval_every: 50000
+  eval_every: 40000
   eval_horizon: 500
   checkpoint_every: 10000
 hydra:
