@@ -129,6 +129,14 @@ def test_recipe_smoke(tmp_path):
     assert len(result["skills"]["confusion"]) == 3
     again = recipe.run(cfg)  # resumes: nothing left to train
     assert again["frames"] == 600
+    assert demos.metadata["actions"] == "sampled"
+    cfg.demos.deterministic = True  # mean actions: the same skill and start give the same demo
+    cfg.demos.repeats = 2
+    det = recipe.run(cfg)
+    assert det["frames"] == 600
+    mean_demos = DemonstrationSet.load(run / "demos", env="InvertedPendulum")
+    assert mean_demos.metadata["actions"] == "mean"
+    assert not torch.equal(mean_demos[0]["action"], demos[0]["action"][:2])
 
 
 def test_shipped_ip_diayn_policy_loads():
