@@ -29,39 +29,45 @@ def main(run_dir: str = "runs/airl_learning") -> None:
     from torchrl_flair.training import demo_kl_floor, policy_kl, prototype_actor
 
     print(f"# {machine_info()}\n# command: {command_line()}")
-    cfg_demo = {"seed": 1000, "style": 1, "repeats": 3}
-    torch.manual_seed(cfg_demo["seed"])
-    demo = DemonstrationSet.record(
-        make_env("InvertedPendulum", num_envs=3, seed=cfg_demo["seed"], protocol="reference"),
-        [expert_actor(inverted_pendulum_styles()[cfg_demo["style"]])],
-        repeats=3,
-    )[0]
-    floor = demo_kl_floor(demo)
-    demo_ret = float(demo["next", "reward"].sum((-2, -1)).mean())
-    rows = []
-    for path in sorted((ROOT / run_dir).glob("seed*/policy.safetensors")):
-        r = json.loads((path.parent / "result.json").read_text())
-        policy = GaussianMLPPrototype(4, 1)
-        policy.load_state_dict(load_file(str(path)))
-        for eval_seed in (12345, 54321):
-            env = make_env("InvertedPendulum", num_envs=10, seed=eval_seed, protocol="reference")
-            torch.manual_seed(eval_seed)
-            with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
-                td = env.rollout(1000, prototype_actor(policy), break_when_any_done=False)
-            kl, _ = policy_kl(demo, td)
-            ret = float(td["next", "reward"].sum((-2, -1)).mean())
-            rows.append(
-                {
-                    "seed": r["seed"],
-                    "eval_seed": eval_seed,
-                    "kl": kl,
-                    "kl_ratio": kl / floor,
-                    "return": ret,
-                    "return_rel_err": abs(ret - demo_ret) / abs(demo_ret),
-                }
-            )
-            print(json.dumps(rows[-1]))
-    print(f"demo floor {floor:.3f}, demo return {demo_ret:.2f}")
+    experts = inverted_pendulum_styles()
+    for group in sorted(p for p in (ROOT / run_dir).iterdir() if any(p.glob("seed*/policy*"))):
+        rows = []
+        demo = floor = demo_ret = None
+        for path in sorted(group.glob("seed*/policy.safetensors")):
+            r = json.loads((path.parent / "result.json").read_text())
+            if demo is None:  # the recipe's demo: expert style, seed 1000, 3 repeats
+                torch.manual_seed(1000)
+                demo = DemonstrationSet.record(
+                    make_env("InvertedPendulum", num_envs=3, seed=1000, protocol="reference"),
+                    [expert_actor(experts[int(r["demo"]["expert_style"])])],
+                    repeats=3,
+                )[0]
+                floor = demo_kl_floor(demo)
+                demo_ret = float(demo["next", "reward"].sum((-2, -1)).mean())
+            policy = GaussianMLPPrototype(4, 1)
+            policy.load_state_dict(load_file(str(path)))
+            for eval_seed in (12345, 54321):
+                env = make_env(
+                    "InvertedPendulum", num_envs=10, seed=eval_seed, protocol="reference"
+                )
+                torch.manual_seed(eval_seed)
+                with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+                    td = env.rollout(1000, prototype_actor(policy), break_when_any_done=False)
+                kl, _ = policy_kl(demo, td)
+                ret = float(td["next", "reward"].sum((-2, -1)).mean())
+                rows.append(
+                    {
+                        "demonstrator": group.name,
+                        "seed": r["seed"],
+                        "eval_seed": eval_seed,
+                        "kl": kl,
+                        "kl_ratio": kl / floor,
+                        "return": ret,
+                        "return_rel_err": abs(ret - demo_ret) / abs(demo_ret),
+                    }
+                )
+                print(json.dumps(rows[-1]))
+        print(f"{group.name}: demo floor {floor:.3f}, demo return {demo_ret:.2f}")
 
 
 if __name__ == "__main__":

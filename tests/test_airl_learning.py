@@ -2,8 +2,11 @@
 
 Target (issue 3): the learned policy's rollouts have an estimated KL(demo ‖ policy) within 2× of
 the demo's own held-out KL (trajectory 3 vs trajectories 1–2) and an env return within 10% of
-the demonstrator's, in ≤ 1 M env steps, for 3 seeds. The per-seed figures are written to
-``runs/airl_learning/summary.json`` and printed (run with ``-s``).
+the demonstrator's, in ≤ 1 M env steps, for 3 seeds. Two demonstrators: ``right`` (a still
+balancer at cart +0.45, the issue's example; ~77 % of its return -Σ|angle| comes from its action
+noise) and ``wide-sway`` (a cart sway of ±0.55; ~90 % of its return is set by the sway itself).
+The per-seed figures are written to ``runs/airl_learning/<demonstrator>/summary.json`` and
+printed (run with ``-s``).
 """
 
 import json
@@ -17,7 +20,10 @@ ROOT = Path(__file__).resolve().parents[1]
 SEEDS = (0, 1, 2)
 
 
-def run_seed(seed: int, out_root: Path) -> dict:
+DEMONSTRATORS = {"right": 1, "wide-sway": 4}  # name -> expert style index
+
+
+def run_seed(seed: int, out_root: Path, style: int) -> dict:
     sys.path.insert(0, str(ROOT / "recipes"))
     try:
         import airl as recipe
@@ -25,6 +31,7 @@ def run_seed(seed: int, out_root: Path) -> dict:
         sys.path.pop(0)
     cfg = OmegaConf.load(ROOT / "recipes/config/airl/inverted_pendulum.yaml")
     cfg.seed = seed
+    cfg.demo.expert_style = style
     cfg.out_dir = str(out_root / f"seed{seed}")
     cfg.resume = True  # a rerun continues finished/partial seeds from their checkpoints
     cfg.progress = False
@@ -36,14 +43,16 @@ def run_seed(seed: int, out_root: Path) -> dict:
 
 @pytest.mark.slow
 @pytest.mark.timeout(3 * 3600)
-def test_airl_learns_inverted_pendulum():
-    out_root = ROOT / "runs" / "airl_learning"
+@pytest.mark.parametrize("demonstrator", list(DEMONSTRATORS))
+def test_airl_learns_inverted_pendulum(demonstrator):
+    out_root = ROOT / "runs" / "airl_learning" / demonstrator
     rows = []
     for seed in SEEDS:
-        s = run_seed(seed, out_root)
+        s = run_seed(seed, out_root, DEMONSTRATORS[demonstrator])
         best = s["best"]
         rows.append(
             {
+                "demonstrator": demonstrator,
                 "seed": seed,
                 "best_iteration": best["iteration"],
                 "env_steps_to_best": best["env_steps"],
