@@ -414,7 +414,7 @@ def report(demos, name: str, figures_dir: Path, out: Path, *, stride: int = 1) -
 
 def _trajectory_figure(demos, name, env_name, source, figures_dir, plt) -> Path:
     n = len(demos)
-    if source == "experts":
+    if source in ("experts", "diayn"):  # one panel per strategy, all its trajectories
         cols = min(5, n)
         rows = math.ceil(min(n, 20) / cols)
         fig, axes = plt.subplots(
@@ -427,7 +427,11 @@ def _trajectory_figure(demos, name, env_name, source, figures_dir, plt) -> Path:
             x, y, xl, yl = _xy(env_name, demos[i]["observation"])
             for r in range(x.shape[0]):
                 ax.plot(x[r], y[r], lw=0.7)
-            ax.set_title(f"{i}: {demos.info[i].get('style', '')}", fontsize=8)
+            label = demos.info[i].get("style", "") or f"skill {demos.info[i].get('skill', i)}"
+            ax.set_title(f"{i}: {label}", fontsize=8)
+        if env_name.startswith("LunarLander"):  # the screen; a lander that flies off is cut
+            axes.flat[0].set_xlim(-1.1, 1.1)
+            axes.flat[0].set_ylim(-0.1, 1.9)
         fig.supxlabel(xl)
         fig.supylabel(yl)
     else:
