@@ -178,3 +178,22 @@ def test_shipped_lunar_diayn_policy_reproduces_its_demos():
     for k, demo in enumerate(demos):
         assert bool((demo["strategy"] == k).all())
         torch.testing.assert_close(td[k]["observation"], demo["observation"][:, :60])
+
+
+def test_shipped_cartpole_diayn_policy_reproduces_its_demos():
+    """Sampled actions, but seeded: the shipped policy replays the set's first steps."""
+    from safetensors.torch import load_file
+
+    from torchrl_flair.datasets import dataset_path, load_dataset, provenance
+    from torchrl_flair.envs import make_env
+
+    demos = load_dataset("cartpole_diayn")
+    assert (demos.env_name, len(demos), demos.horizon) == ("dmc/cartpole-swingup", 10, 1000)
+    assert demos.metadata["actions"] == "sampled"
+    assert provenance("cartpole_diayn")["heterogeneity"]["ratio"] >= 3
+    spec = make_env("dmc/cartpole-swingup", num_envs=1, batched=True).action_spec_unbatched
+    actor = make_skill_actor(5, 10, spec, hidden=(64, 64))
+    actor.load_state_dict(load_file(str(dataset_path("cartpole_diayn") / "policy.safetensors")))
+    td = skill_rollout("dmc/cartpole-swingup", actor, 10, repeats=3, horizon=40, seed=2000)
+    for k, demo in enumerate(demos):
+        torch.testing.assert_close(td[k]["observation"], demo["observation"][:, :40])
