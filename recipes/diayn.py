@@ -110,7 +110,8 @@ def run(cfg: DictConfig) -> dict:
             horizon=horizon,
             metadata={
                 "source": "diayn",
-                "protocol": dcfg.protocol,
+                "protocol": "reference",  # skill_rollout records exactly T steps
+                "train_protocol": dcfg.protocol,
                 "actions": "mean" if cfg.demos.get("deterministic", False) else "sampled",
                 "seed": int(cfg.seed),
                 "frames": trainer.frames,
