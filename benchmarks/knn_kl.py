@@ -12,6 +12,9 @@ reference). Two cases are timed:
   what the mixture search does. The torch estimator computes the within-``p`` distances once;
   ``ckdtree`` still rebuilds them per candidate, as the reference did, and ``ckdtree hoisted``
   is the same loop with the demonstration's tree and distances computed once (a fairer floor).
+  ``... (rho given)`` rows time one round of the mixture search as it now runs: the
+  demonstration's within-sample distances computed beforehand (once per search, outside the
+  timing; ``knn_self_distances`` / the demo's cKDTree query), only the ``B`` rollout sets scored.
 
 Also timed: a naive torch version (``cdist(p=inf)`` + ``topk`` over the whole matrix, one call)
 and the KDE estimator on the distinct-p shape. Every figure is the median wall time of
@@ -39,7 +42,7 @@ import numpy as np
 import torch
 from _common import command_line, machine_info
 
-from torchrl_flair.divergence import kde_kl_divergence, knn_kl_divergence
+from torchrl_flair.divergence import kde_kl_divergence, knn_kl_divergence, knn_self_distances
 
 try:
     from scipy.spatial import cKDTree
@@ -69,6 +72,17 @@ def ckdtree_hoisted(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Shared p: the demonstration's tree and neighbour distances computed once."""
     rho = cKDTree(p).query(p, [K + 1], p=math.inf)[0][:, 0]
     rho_log_mean = float(np.log(np.maximum(rho, 1e-30)).mean())
+    return np.array([ckdtree_kl(p, q[b], rho_log_mean=rho_log_mean) for b in range(q.shape[0])])
+
+
+def ckdtree_demo_stats(p: np.ndarray) -> float:
+    """The demonstration's part of ``kldiv``: mean log k-th neighbour distance within ``p``."""
+    rho = cKDTree(p).query(p, [K + 1], p=math.inf)[0][:, 0]
+    return float(np.log(np.maximum(rho, 1e-30)).mean())
+
+
+def ckdtree_rounds(p: np.ndarray, q: np.ndarray, rho_log_mean: float) -> np.ndarray:
+    """Shared p with its statistics computed beforehand: only the rollout trees and queries."""
     return np.array([ckdtree_kl(p, q[b], rho_log_mean=rho_log_mean) for b in range(q.shape[0])])
 
 
@@ -136,9 +150,24 @@ def bench_case(d, case, p, p_np, q, q_np, args: argparse.Namespace) -> None:
     methods = [("ckdtree (reference loop)", None, lambda: ckdtree_loop(p_np, q_np), args.repeats)]
     if p.dim() == 2:
         methods.append(("ckdtree hoisted", None, lambda: ckdtree_hoisted(p_np, q_np), args.repeats))
+        stats = ckdtree_demo_stats(p_np)
+        methods.append(
+            ("ckdtree (rho given)", None, lambda: ckdtree_rounds(p_np, q_np, stats), args.repeats)
+        )
     for threads in args.threads:
         methods.append(
             ("knn_kl_divergence", threads, lambda: knn_kl_divergence(p, q), args.repeats)
+        )
+    if p.dim() == 2:
+        torch.set_num_threads(args.threads[0])
+        rho = knn_self_distances(p)
+        methods.append(
+            (
+                "knn_kl_divergence (rho given)",
+                args.threads[0],
+                lambda: knn_kl_divergence(p, q, self_distances=rho),
+                args.repeats,
+            )
         )
     if p.dim() == 3:
         if not args.no_naive:
@@ -157,9 +186,12 @@ def bench_case(d, case, p, p_np, q, q_np, args: argparse.Namespace) -> None:
             f"{t_ref / seconds:>6.2f}x{check}",
             flush=True,
         )
-        if p.dim() == 2 and label.startswith("knn"):
+        if p.dim() == 2 and label == "knn_kl_divergence":
             hoisted = results[1][0] / seconds
             print(f"{'':>17}{'  (vs ckdtree hoisted)':<28}{'':>23}{hoisted:>6.2f}x")
+        if label == "knn_kl_divergence (rho given)":
+            given = results[2][0] / seconds
+            print(f"{'':>17}{'  (vs ckdtree (rho given))':<28}{'':>23}{given:>6.2f}x")
 
 
 def main(argv: list[str] | None = None) -> None:

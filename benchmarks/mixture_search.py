@@ -78,18 +78,32 @@ class TimedRollout(BatchedMixtureRollout):
 
 
 class TimedKL:
-    """Wraps ``divergence.knn_kl_divergence`` (what the search calls) with a timer."""
+    """Wraps the estimator functions the search calls (``divergence.knn_kl_divergence`` every
+    round, ``divergence.knn_self_distances`` once per search) with one timer."""
+
+    NAMES = ("knn_kl_divergence", "knn_self_distances")
 
     def __init__(self) -> None:
-        self.inner = divergence.knn_kl_divergence
+        self.inner = {name: getattr(divergence, name) for name in self.NAMES}
         self.seconds = 0.0
 
-    def __call__(self, p, q, **kwargs):
-        start = time.perf_counter()
-        try:
-            return self.inner(p, q, **kwargs)
-        finally:
-            self.seconds += time.perf_counter() - start
+    def wrap(self, name):
+        def timed(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return self.inner[name](*args, **kwargs)
+            finally:
+                self.seconds += time.perf_counter() - start
+
+        return timed
+
+    def install(self) -> None:
+        for name in self.NAMES:
+            setattr(divergence, name, self.wrap(name))
+
+    def uninstall(self) -> None:
+        for name, fn in self.inner.items():
+            setattr(divergence, name, fn)
 
 
 def throughput(bank, demo, horizon: int, num_envs: int, rounds: int) -> dict[str, float]:
@@ -98,7 +112,7 @@ def throughput(bank, demo, horizon: int, num_envs: int, rounds: int) -> dict[str
     rollout(torch.full((num_envs, len(bank)), 1 / len(bank)), seed=0)  # build the env, warm up
     rollout.seconds = 0.0
     timed = TimedKL()
-    divergence.knn_kl_divergence = timed
+    timed.install()
     try:
         start = time.perf_counter()
         result = optimize_mixture(
@@ -112,7 +126,7 @@ def throughput(bank, demo, horizon: int, num_envs: int, rounds: int) -> dict[str
         )
         wall = time.perf_counter() - start
     finally:
-        divergence.knn_kl_divergence = timed.inner
+        timed.uninstall()
     return {
         "steps_per_s": result.env_steps / wall,
         "wall": wall,

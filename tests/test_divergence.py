@@ -11,7 +11,7 @@ import pytest
 import torch
 
 import torchrl_flair.divergence as divergence
-from torchrl_flair.divergence import kde_kl_divergence, knn_kl_divergence
+from torchrl_flair.divergence import kde_kl_divergence, knn_kl_divergence, knn_self_distances
 
 spatial = pytest.importorskip("scipy.spatial")
 stats = pytest.importorskip("scipy.stats")
@@ -250,6 +250,197 @@ def test_knn_bad_inputs_raise(kwargs, match):
     args = dict(p=samples(20, 2), q=samples(20, 2, seed=1)) | kwargs
     with pytest.raises(ValueError, match=match):
         knn_kl_divergence(**args)
+
+
+# ---------------------------------------------------------------------------------------------
+# pruned p-to-q search (1-D windows) and precomputed self-distances
+
+
+@pytest.fixture
+def windows_everywhere(monkeypatch):
+    """The windowed search at every size and d <= 8 (by default: n, m >= 2560 and d <= 6)."""
+    monkeypatch.setattr(divergence, "_WINDOW_MIN_M", 0)
+    monkeypatch.setattr(divergence, "_WINDOW_MIN_N", 0)
+    monkeypatch.setattr(divergence, "_WINDOW_MAX_D", 8)
+
+
+def _brute(p, q, monkeypatch, **kwargs):
+    """The same estimate with the windowed search switched off."""
+    with monkeypatch.context() as mp:
+        mp.setattr(divergence, "_WINDOW_MAX_D", 0)
+        return knn_kl_divergence(p, q, **kwargs)
+
+
+def _clustered(n, d, seed, centres=5, spread=1e-3):
+    g = torch.Generator().manual_seed(seed)
+    c = torch.randn(centres, d, generator=g) * 3
+    return c[torch.randint(0, centres, (n,), generator=g)] + spread * torch.randn(n, d, generator=g)
+
+
+WINDOW_DATA = ["gauss", "grid", "clustered", "constant", "copies"]
+
+
+def _window_case(kind, d, n=700, m=900):
+    if kind == "gauss":
+        return samples(n, d, seed=30), samples(m, d, shift=0.4, seed=31)
+    if kind == "grid":  # many equal distances and zero distances
+        g = torch.Generator().manual_seed(32)
+        return (
+            torch.randint(0, 5, (n, d), generator=g).float(),
+            torch.randint(0, 5, (m, d), generator=g).float(),
+        )
+    if kind == "clustered":  # tight clusters, partly where q has none: wide windows, retries
+        return _clustered(n, d, 33), torch.cat([_clustered(m - 50, d, 34), samples(50, d)])
+    if kind == "constant":  # one coordinate constant (in both samples)
+        p, q = samples(n, d, seed=35), samples(m, d, shift=0.3, seed=36)
+        p[:, 0], q[:, 0] = 0.5, 0.5
+        return p, q
+    p = samples(n, d, seed=37)  # "copies": k + 1 copies of points, in p and in q
+    q = samples(m, d, shift=0.2, seed=38)
+    p[:8], q[:8], q[8:16] = p[0], p[0], p[1]
+    return p, q
+
+
+@pytest.mark.parametrize("metric", ["chebyshev", "euclidean"])
+@pytest.mark.parametrize("d", [1, 2, 4, 8])
+@pytest.mark.parametrize("kind", WINDOW_DATA)
+def test_windowed_search_equals_brute_force_and_ckdtree(
+    kind, d, metric, windows_everywhere, monkeypatch
+):
+    """Bitwise the brute-force estimate, and the cKDTree formula to the usual tolerance."""
+    if kind == "constant" and d == 1:
+        pytest.skip("a constant coordinate is the whole sample at d = 1")
+    p, q = _window_case(kind, d)
+    got = knn_kl_divergence(p, q, metric=metric)
+    assert torch.equal(got, _brute(p, q, monkeypatch, metric=metric))
+    # float64 (the windowed path too) against cKDTree: float32 rounding alone moves the tight
+    # clusters' estimate by ~1e-4
+    got64 = knn_kl_divergence(p, q, metric=metric, dtype=torch.float64)
+    assert torch.equal(got64, _brute(p, q, monkeypatch, metric=metric, dtype=torch.float64))
+    torch.testing.assert_close(got64, reference(p, q, 3, metric), rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("metric", ["chebyshev", "euclidean"])
+def test_windowed_search_batched_broadcast_and_shapes(metric, windows_everywhere, monkeypatch):
+    """Distinct p per pair, one p broadcast against a batch of q, n != m either way, k = 1, 5."""
+    p = samples(2, 600, 3, seed=40)
+    q = samples(2, 3, 450, 3, shift=0.3, seed=41)  # p [2, 1, n, d] against q [2, 3, m, d]
+    for k in (1, 3, 5):
+        got = knn_kl_divergence(p[:, None], q, k=k, metric=metric)
+        assert got.shape == (2, 3)
+        assert torch.equal(got, _brute(p[:, None], q, monkeypatch, k=k, metric=metric))
+    shared = knn_kl_divergence(p[0], q[0], metric=metric)  # one p, three q (n > m)
+    assert torch.equal(shared, _brute(p[0], q[0], monkeypatch, metric=metric))
+    small_p = knn_kl_divergence(p[0, :200], q[0], metric=metric)  # n < m
+    torch.testing.assert_close(
+        small_p.double(), reference(p[0, :200], q[0], 3, metric), rtol=0, atol=1e-6
+    )
+    expanded = knn_kl_divergence(p[0].expand(3, -1, -1), q[0], metric=metric)
+    assert torch.equal(expanded, shared)
+
+
+@pytest.mark.parametrize("scale", [0.0, 1e9])
+def test_windowed_search_retries_and_full_windows(scale, windows_everywhere, monkeypatch):
+    """Windows of nothing but the tiles' own range (almost every query is recomputed in round
+    two) and windows of everything give the same values; so do float64 and small chunks."""
+    monkeypatch.setattr(divergence, "_WINDOW_SCALE", scale)
+    p, q = samples(2, 500, 2, seed=42), samples(2, 800, 2, shift=0.5, seed=43)
+    want = _brute(p, q, monkeypatch)
+    assert torch.equal(knn_kl_divergence(p, q), want)
+    assert torch.equal(knn_kl_divergence(p, q, chunk_size=100), want)
+    got64 = knn_kl_divergence(p, q, dtype=torch.float64)
+    assert torch.equal(got64, _brute(p, q, monkeypatch, dtype=torch.float64))
+
+
+def test_windowed_search_last_round_without_windows(windows_everywhere, monkeypatch):
+    """Should the gap test fail even after round two, the queries are computed without windows
+    (forced here: every gap is 0, so every query fails every test)."""
+    monkeypatch.setattr(divergence, "_window_gaps", lambda xa, *args: torch.zeros_like(xa))
+    p, q = samples(2, 300, 3, seed=48), samples(2, 400, 3, shift=0.5, seed=49)
+    assert torch.equal(knn_kl_divergence(p, q), _brute(p, q, monkeypatch))
+
+
+def test_windowed_search_is_used_by_default_at_large_sizes(monkeypatch):
+    """n = m = 3000, d = 4 (the mixture search's shape) takes the windowed path; same values."""
+    calls = []
+    real = divergence._kth_sq_dists_windowed
+
+    def spy(*args, **kwargs):
+        calls.append(args[1].shape)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(divergence, "_kth_sq_dists_windowed", spy)
+    p, q = samples(3000, 4, seed=44), samples(2, 3000, 4, shift=0.5, seed=45)
+    got = knn_kl_divergence(p, q)
+    assert calls == [torch.Size([2, 3000, 4])]
+    assert torch.equal(got, _brute(p, q, monkeypatch))
+
+
+@pytest.mark.parametrize("metric", ["chebyshev", "euclidean"])
+def test_precomputed_self_distances_give_identical_results(metric):
+    p = samples(2, 400, 3, seed=46)
+    q = samples(2, 4, 300, 3, shift=0.2, seed=47)
+    rho = knn_self_distances(p, metric=metric)
+    assert rho.shape == (2, 400) and rho.dtype == torch.float32
+    # rho is the reference's k-th neighbour distance among the other points
+    want = spatial.cKDTree(p[0].double().numpy()).query(
+        p[0].double().numpy(), [4], p=math.inf if metric == "chebyshev" else 2
+    )[0][:, 0]
+    torch.testing.assert_close(rho[0].double(), torch.from_numpy(want), rtol=1e-6, atol=0)
+    plain = knn_kl_divergence(p[:, None], q, metric=metric)
+    assert torch.equal(
+        knn_kl_divergence(p[:, None], q, metric=metric, self_distances=rho[:, None]), plain
+    )
+    # one demonstration against rollouts, as the mixture search does; float64; k = 5
+    one = knn_self_distances(p[0], k=5, metric=metric)
+    assert torch.equal(
+        knn_kl_divergence(p[0], q[0], k=5, metric=metric, self_distances=one),
+        knn_kl_divergence(p[0], q[0], k=5, metric=metric),
+    )
+    p64, q64 = p.double(), q.double()
+    rho64 = knn_self_distances(p64, metric=metric, dtype=torch.float64)
+    assert rho64.dtype == torch.float64
+    assert torch.equal(
+        knn_kl_divergence(p64, q64[:, 0], metric=metric, dtype=torch.float64, self_distances=rho64),
+        knn_kl_divergence(p64, q64[:, 0], metric=metric, dtype=torch.float64),
+    )
+    # an expanded p (stride 0) and its expanded rho
+    pe = p[0].expand(3, -1, -1)
+    assert torch.equal(
+        knn_kl_divergence(
+            pe, q[0, :3], self_distances=knn_self_distances(pe, metric=metric), metric=metric
+        ),
+        knn_kl_divergence(pe, q[0, :3], metric=metric),
+    )
+
+
+BAD_SELF = [
+    (dict(self_distances=torch.ones(19)), "self_distances must have p's shape"),
+    (dict(self_distances=torch.ones(1, 20)), "self_distances must have p's shape"),
+    (dict(self_distances=[1.0] * 20), "self_distances must be a torch.Tensor"),
+    (dict(self_distances=torch.ones(20, dtype=torch.int64)), "must be a float tensor"),
+    (dict(self_distances=torch.full((20,), math.nan)), "NaN, infinite or negative"),
+    (dict(self_distances=torch.full((20,), math.inf)), "NaN, infinite or negative"),
+    (dict(self_distances=-torch.ones(20)), "NaN, infinite or negative"),
+    (dict(self_distances=torch.ones(20), jitter=1e-3), "cannot be combined with jitter"),
+]
+
+
+@pytest.mark.parametrize(("kwargs", "match"), BAD_SELF)
+def test_bad_self_distances_raise(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        knn_kl_divergence(samples(20, 2), samples(20, 2, seed=1), **kwargs)
+
+
+def test_knn_self_distances_bad_inputs_raise():
+    with pytest.raises(ValueError, match="p needs more than k=3"):
+        knn_self_distances(torch.zeros(3, 2))
+    with pytest.raises(ValueError, match="metric must be"):
+        knn_self_distances(samples(20, 2), metric="l1")
+    with pytest.raises(ValueError, match="p contains NaN"):
+        knn_self_distances(torch.full((20, 2), math.nan))
+    with pytest.raises(ValueError, match="p must have shape"):
+        knn_self_distances(torch.zeros(20))
 
 
 def test_smallest_selection_helper():

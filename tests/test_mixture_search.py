@@ -231,14 +231,23 @@ class TestResult:
 # ---------------------------------------------------------------------- search logic (no env)
 class TestSearchLogic:
     def test_one_batched_rollout_and_kl_call_per_round(self, bank3, monkeypatch):
-        calls = []
-        real = divergence.knn_kl_divergence
+        calls, self_calls = [], []
+        real, real_self = divergence.knn_kl_divergence, divergence.knn_self_distances
 
         def spy(p, q, **kwargs):
             calls.append((tuple(p.shape), tuple(q.shape), kwargs))
-            return real(p, q, **kwargs)
+            got = real(p, q, **kwargs)
+            # the demonstration's precomputed self-distances change nothing, bit for bit
+            plain = {key: v for key, v in kwargs.items() if key != "self_distances"}
+            assert torch.equal(got, real(p, q, **plain))
+            return got
+
+        def self_spy(p, **kwargs):
+            self_calls.append((tuple(p.shape), kwargs))
+            return real_self(p, **kwargs)
 
         monkeypatch.setattr(divergence, "knn_kl_divergence", spy)
+        monkeypatch.setattr(divergence, "knn_self_distances", self_spy)
         fake = FakeRollout([0.2, 0.5, 0.3], horizon=40)
         r = optimize_mixture(
             _gauss_demo(),
@@ -252,8 +261,28 @@ class TestSearchLogic:
         # rounds of 3 candidates × 3 repeats, then a short last round of 2 candidates
         assert [c[0] for c in fake.calls] == [(9, 3)] * 3 + [(6, 3)]
         assert [c[1] for c in calls] == [(3, 120, 2)] * 3 + [(2, 120, 2)]
-        assert all(c[2] == {"k": 3, "metric": "chebyshev"} for c in calls)
+        assert all(set(c[2]) == {"k", "metric", "self_distances"} for c in calls)
+        assert all(c[2]["k"] == 3 and c[2]["metric"] == "chebyshev" for c in calls)
+        # the demonstration's within-sample distances: computed once per search, not per round
+        assert self_calls == [((150, 2), {"k": 3, "metric": "chebyshev"})]
+        assert all(c[2]["self_distances"] is calls[0][2]["self_distances"] for c in calls)
         assert r.episodes == 33 and r.env_steps == 33 * 40 and len(r.history) == 11
+
+    def test_kl_values_unchanged_by_precomputed_self_distances(self, bank3, monkeypatch):
+        """The whole history is bitwise the one of a search that recomputes rho every round."""
+        kwargs = dict(epsilon=1e-6, max_episodes=30, num_envs=6, progress=False)
+        demo = _gauss_demo(n=400)
+        a = optimize_mixture(demo, bank3, rollout=FakeRollout([0.2, 0.5, 0.3]), **kwargs)
+        real = divergence.knn_kl_divergence
+
+        def plain(p, q, **kw):
+            kw.pop("self_distances")
+            return real(p, q, **kw)
+
+        monkeypatch.setattr(divergence, "knn_kl_divergence", plain)
+        b = optimize_mixture(demo, bank3, rollout=FakeRollout([0.2, 0.5, 0.3]), **kwargs)
+        assert [x.kl for x in a.history] == [x.kl for x in b.history]
+        assert [x.weights for x in a.history] == [x.weights for x in b.history]
 
     def test_global_best_is_kept_across_rounds(self, bank3):
         """The optimum is a one-hot of round 0; later random rounds are all worse."""

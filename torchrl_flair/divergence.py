@@ -21,6 +21,27 @@ recomputed; the k-th smallest of those is the k-th neighbour distance. For the w
 distances of ``p`` each tile pair is computed once and used in both directions. No full
 distance matrix is ever held, and no per-row sort runs (``topk`` over all candidates is what
 makes the obvious ``cdist`` + ``topk`` version slow).
+
+Pruning (exact) for the distances from ``p`` to ``q`` when ``d <= 6``, ``m >= 2560`` and
+``n >= 2560`` (where it measured faster; below, the brute force above is as fast): the points
+of ``p`` and of ``q`` are sorted along the coordinate of largest spread of ``p``; a pilot
+computes one query in 32 exactly; then each tile of queries is compared only with a *window*
+of consecutive candidate tiles, wide enough to hold every candidate within 1.25 times the
+pilot's distance of 90 % of the tile's queries, along that coordinate. A query's k-th distance
+within its window is exact when it is no larger than the squared coordinate gap to the nearest
+candidate left out (every candidate left out is at least that far, also after float rounding,
+which is monotone). The queries that fail this test are compacted into new tiles and
+recomputed with windows that hold every candidate within their (upper-bound) result, which is
+exact by construction; the test is repeated anyway, and a query that failed it again would be
+computed with no window. The result is bitwise the brute force's (the same ops compute the
+same distances; only whether a far tile is looked at changes). Extra memory: sorted copies of
+both samples (the size of the inputs), the pilot's and the retried queries' results, and the
+block minima of one pass as for the brute force. At n = m = 3000, d = 4 the ``p``-to-``q``
+part measured 1.2-1.3x faster (Gaussians, mixture-search states), 2.1x at d = 1, 1.0x at
+n = m = 1500 (where it is not used).
+
+``knn_self_distances(p, k, metric)`` returns the within-``p`` distances (``rho``) alone, for a
+``p`` scored against many ``q`` in turn (``knn_kl_divergence(..., self_distances=rho)``).
 """
 
 from __future__ import annotations
@@ -32,7 +53,7 @@ from typing import Literal
 import torch
 from torch import Tensor
 
-__all__ = ["kde_kl_divergence", "knn_kl_divergence"]
+__all__ = ["kde_kl_divergence", "knn_kl_divergence", "knn_self_distances"]
 
 Metric = Literal["chebyshev", "euclidean"]
 
@@ -46,6 +67,17 @@ _SELECT_KEYS = 1 << 20  # ... fewer if their int64 keys would pass this count (8
 _RECOMPUTE_FLOATS = 1 << 16  # d x candidates recomputed by one op
 _BLOCK_MINIMA = 1 << 24  # block minima held at once by default (64 MiB in float32)
 _KDE_FLOATS = 1 << 22  # kernel values held at once by default (16 MiB in float32)
+
+# 1-D windows for the p-to-q distances (see the module docstring). Where they are used was
+# chosen by measurement (one p against 8-10 q of Gaussian states, one thread, speed-up of the
+# p-to-q part): n = m = 1500, d = 4: 0.97x; 2048: 0.93x; 2560: 1.11x; 3000: 2.1x (d = 1),
+# 1.4x (d = 2), 1.2x (d = 3, 4), 1.1x (d = 6), 1.0x (d = 8); 4000, d = 4: 1.4x
+_WINDOW_MAX_D = 6  # the windowed search is used up to this d ...
+_WINDOW_MIN_M = 2560  # ... from this many candidates ...
+_WINDOW_MIN_N = 2560  # ... and this many query points
+_WINDOW_SCALE = 1.25  # windows cover x +- scale * (estimated k-th neighbour distance) ...
+_WINDOW_QUANTILE = 0.9  # ... for this central fraction of the queries of a tile
+_WINDOW_PILOT = 32  # one query in this many is computed exactly first, to size the windows
 
 _CLIP = 1e-30  # the reference clips neighbour distances at 1e-30 before the log
 
@@ -111,13 +143,19 @@ def _check_samples(
 _INT_DTYPES = (torch.int8, torch.int16, torch.int32, torch.int64, torch.uint8)
 
 
-def _unexpand(x: Tensor) -> Tensor:
-    """Collapses batch dims that are broadcast views (stride 0) to size 1, so shared samples are
-    processed once (e.g. one demonstration ``expand``-ed against many rollouts)."""
-    index = tuple(
+def _unexpand_index(x: Tensor) -> tuple[slice, ...]:
+    """The index that collapses the batch dims of ``x [..., s, d]`` that are broadcast views
+    (stride 0) to size 1."""
+    return tuple(
         slice(0, 1) if (size > 1 and stride == 0) else slice(None)
         for size, stride in zip(x.shape[:-2], x.stride()[:-2])
     )
+
+
+def _unexpand(x: Tensor) -> Tensor:
+    """Collapses batch dims that are broadcast views (stride 0) to size 1, so shared samples are
+    processed once (e.g. one demonstration ``expand``-ed against many rollouts)."""
+    index = _unexpand_index(x)
     return x[index] if index else x
 
 
@@ -202,14 +240,20 @@ def _smallest(x: Tensor, k: int) -> Tensor:
     return torch.cat(lists, 0) if len(lists) > 1 else lists[0]
 
 
-def _smallest_index(values: Tensor, k: int) -> Tensor:
+def _smallest_index(values: Tensor, k: int, scratch: Tensor | None = None) -> Tensor:
     """Indices along dim 1 of the ``k`` smallest of ``values [c, S, T]``, ties broken by index:
-    ``[k, c, T]``. Float32 values go through exact int64 (value bits, index) keys and
-    :func:`_smallest`; float64 through ``topk``."""
+    ``[k, c, T]``. Float32 values go through exact int64 (value bits, index) keys (built in
+    ``scratch``, an int64 buffer of at least ``c * S * T``, when given) and :func:`_smallest`;
+    float64 through ``topk``."""
     c, s, t = values.shape
+    if s == 1:  # (k == 1) the only index; _smallest would return the scratch keys themselves
+        return torch.zeros((1, c, t), dtype=torch.int64)
     if values.dtype == torch.float32:  # non-negative floats order like their bit patterns
-        keys = values.view(torch.int32).to(torch.int64).transpose(0, 1)
-        keys = torch.bitwise_left_shift(keys, 32, out=torch.empty((s, c, t), dtype=torch.int64))
+        if scratch is None:
+            scratch = torch.empty(s * c * t, dtype=torch.int64)
+        keys = scratch[: s * c * t].view(s, c, t)
+        keys.copy_(values.view(torch.int32).transpose(0, 1))
+        torch.bitwise_left_shift(keys, 32, out=keys)
         keys |= torch.arange(s, dtype=torch.int64)[:, None, None]
         best = _smallest(keys.view(s, c * t), k)
         best &= 0xFFFFFFFF
@@ -245,12 +289,18 @@ def _kth_sq_dists(
     self_pairs: bool,
     metric: Metric,
     chunk_rows: int,
+    windows: Tensor | None = None,
 ) -> Tensor:
     """``out[j, i]`` = k-th smallest squared distance from ``x[xi[j], i]`` to the points of
     ``y[yi[j]]`` (with ``self_pairs``, ``x is y``, ``xi == yi`` and the point itself is skipped).
 
     Squared distances: Chebyshev = max over coordinates of the squared differences, Euclidean =
     their sum. ``x: [Bx, n, d]``, ``y: [By, m, d]`` (finite), returns ``[len(xi), n]``.
+
+    ``windows`` (not with ``self_pairs``): ``[len(xi), query tiles, 2]``, the range of candidate
+    tiles ``[lo, hi)`` each query tile of pair ``j`` is compared with (all others count as +inf);
+    the result is then the k-th smallest over the window, exact whenever the window holds the k
+    nearest (see :func:`_kth_sq_dists_windowed`).
     """
     n, d = x.shape[1], x.shape[2]
     m = y.shape[1]
@@ -308,6 +358,7 @@ def _kth_sq_dists(
         ]
     xi_l, yi_l = xi.tolist(), yi.tolist()
     lane = torch.arange(L)
+    win = windows.tolist() if windows is not None else None
 
     def run(bm_j: Tensor, yv_b: Tensor, x_tile: Tensor, i: int, i0: int, j0: int, j1: int):
         """Block minima of query tile ``i`` against candidate tiles ``j0 .. j1 - 1``."""
@@ -333,13 +384,22 @@ def _kth_sq_dists(
     buf_p = torch.empty(d * k * sub * T * L, dtype=dt)
     buf_s = torch.empty(d * k * sub * T * L, dtype=dt)
     buf_q = torch.empty(d * sub * T * L, dtype=dt)
+    # selection scratch, and the block minima of the largest pass, allocated once (fresh memory
+    # costs page faults on every pass otherwise)
+    buf_tm = torch.empty(sel * n_j * T, dtype=dt)
+    buf_g = torch.empty(sel * k * G * T, dtype=dt)
+    buf_k = torch.empty(sel * max(n_j, k * G) * T, dtype=torch.int64)
+    buf_bm = torch.empty(max(len(ps) * (e - s) for ps, s, e in passes) * n_b * T, dtype=dt)
     for pairs, i0, i1 in passes:
         n_rt = i1 - i0
-        bm = torch.empty((len(pairs), n_rt, n_b, T), dtype=dt)  # block minima
+        bm = buf_bm[: len(pairs) * n_rt * n_b * T].view(len(pairs), n_rt, n_b, T)
+        if win is not None:  # tiles outside a window are never computed: +inf, never selected
+            bm.fill_(math.inf)
         for slot, j in enumerate(pairs):
             bm_j, yv_b, bx = bm[slot], yv[yi_l[j]], xi_l[j]
             for i in range(i0, i1):
-                run(bm_j, yv_b, xv[bx, i], i, i0, i if symmetric else 0, n_j)
+                lo, hi = (i if symmetric else 0, n_j) if win is None else win[j][i]
+                run(bm_j, yv_b, xv[bx, i], i, i0, lo, hi)
         # select the k best blocks of every query point, recompute them, take the k-th value
         flat = bm.view(-1, n_b, T)
         tile_pair = torch.tensor(pairs).repeat_interleave(n_rt)
@@ -349,9 +409,11 @@ def _kth_sq_dists(
             ct, cn = c1 - c0, (c1 - c0) * T
             # two levels: the k best tiles by tile minimum hold the k best blocks (exact)
             chunk = flat[c0:c1].view(ct, n_j, G, T)
-            top_tile = _smallest_index(chunk.amin(2), k)  # [k, ct, T]
+            tile_min = torch.amin(chunk, 2, out=buf_tm[: ct * n_j * T].view(ct, n_j, T))
+            top_tile = _smallest_index(tile_min, k, buf_k)  # [k, ct, T]
             index = top_tile.permute(1, 0, 2)[:, :, None, :].expand(ct, k, G, T)
-            in_tile = _smallest_index(torch.gather(chunk, 1, index).view(ct, k * G, T), k)
+            blocks = torch.gather(chunk, 1, index, out=buf_g[: ct * k * G * T].view(ct, k, G, T))
+            in_tile = _smallest_index(blocks.view(ct, k * G, T), k, buf_k)
             best = torch.gather(top_tile, 0, in_tile // G) * G + in_tile % G  # [k, ct, T]
             pair = tile_pair[c0:c1]
             row_tile = xi[pair] * n_i + tile_i[c0:c1]  # into xq
@@ -379,8 +441,258 @@ def _kth_sq_dists(
     return out[:, :n]
 
 
+def _tile_windows(lower: Tensor, upper: Tensor, ya: Tensor, tile: int) -> Tensor:
+    """``[P, query tiles, 2]``: the range ``[lo, hi)`` of candidate tiles that holds every
+    candidate with a coordinate in ``[lower, upper]`` (``[P, query tiles]``), for candidates
+    sorted along that coordinate, ``ya [P, m]``; tile ``t`` holds the sorted candidates
+    ``[t * tile, (t + 1) * tile)``. At least one tile."""
+    m = ya.shape[1]
+    n_j = -(-m // tile)
+    first = ya[:, ::tile].contiguous()  # [P, n_j]: the smallest coordinate of each tile
+    last = ya[:, torch.arange(n_j).mul_(tile).add_(tile - 1).clamp_(max=m - 1)].contiguous()
+    lo = torch.searchsorted(last, lower.contiguous())  # the first tile reaching `lower`
+    hi = torch.searchsorted(first, upper.contiguous(), right=True)  # tiles starting <= `upper`
+    lo = torch.minimum(lo, hi - 1).clamp_(0, n_j - 1)
+    return torch.stack([lo, torch.maximum(hi, lo + 1)], -1)
+
+
+def _window_gaps(xa: Tensor, ya: Tensor, windows: Tensor, tile: int) -> Tensor:
+    """``[P, n]``: the squared coordinate gap from each sorted query ``xa [P, n]`` to the nearest
+    candidate outside its tile's window (+inf on a side where the window reaches the end).
+
+    Computed by the kernel's own ops, so every candidate outside has a squared distance ``>=``
+    the gap: rounding is monotone, and a max or a sum of squares is ``>=`` each of them.
+    """
+    p, n = xa.shape
+    m = ya.shape[1]
+    lo = windows[..., 0].repeat_interleave(tile, 1)[:, :n]
+    hi = windows[..., 1].repeat_interleave(tile, 1)[:, :n]
+    padded = torch.cat([ya.new_full((p, 1), -math.inf), ya, ya.new_full((p, 1), math.inf)], 1)
+    left = padded.gather(1, lo * tile)  # candidate lo * tile - 1, or -inf
+    right = padded.gather(1, (hi * tile).clamp_(max=m) + 1)  # candidate hi * tile, or +inf
+    gap = _sq_diff(left, xa, out=torch.empty_like(xa))
+    return torch.minimum(gap, _sq_diff(right, xa, out=torch.empty_like(xa)), out=gap)
+
+
+def _per_tile(v: Tensor, tile: int) -> Tensor:
+    """``[P, s]`` -> ``[P, ceil(s / tile), tile]``, the last tile padded with its last value."""
+    pad = -v.shape[1] % tile
+    if pad:
+        v = torch.cat([v, v[:, -1:].expand(-1, pad)], 1)
+    return v.view(v.shape[0], -1, tile)
+
+
+def _kth_sq_dists_windowed(
+    x: Tensor,
+    y: Tensor,
+    xi: Tensor,
+    k: int,
+    *,
+    metric: Metric,
+    chunk_rows: int,
+) -> Tensor:
+    """The values of ``_kth_sq_dists(x, y, xi, arange(P), k, self_pairs=False)`` for one
+    candidate set per pair, ``y [P, m, d]``, computed with 1-D windows.
+
+    The queries of every ``x`` sample, and the candidates of every pair, are sorted along the
+    coordinate of largest spread of the ``x`` sample. A pilot computes every
+    ``_WINDOW_PILOT``-th query exactly; its distance ``e`` is the guess for the queries that
+    follow it. Each query tile is then compared only with the candidate tiles of a window that
+    holds every candidate within ``_WINDOW_SCALE * e`` of the central ``_WINDOW_QUANTILE`` of
+    the tile's queries, in that coordinate. A query's result is exact when it is ``<=`` the
+    squared coordinate gap to the nearest candidate outside the window
+    (:func:`_window_gaps`): every candidate outside is at least that far. The others are
+    recomputed, compacted into new tiles, with windows that hold every candidate within
+    ``sqrt(result)`` of them (their results are upper bounds, so this is exact by
+    construction; the gap test is repeated anyway, and a query that failed it again would be
+    recomputed without windows).
+    """
+    n, d = x.shape[1], x.shape[2]
+    pairs, m = y.shape[0], y.shape[1]
+    tile = _tile_size(d)
+    coord = (x.amax(1) - x.amin(1)).argmax(-1)  # [Bx]: the coordinate of largest spread
+    xa_all = x.gather(2, coord.view(-1, 1, 1).expand(-1, n, 1)).squeeze(-1)  # [Bx, n]
+    order = xa_all.argsort(1)
+    xs = x.gather(1, order[..., None].expand(-1, -1, d))  # sorted queries of every x sample
+    xa = xa_all.gather(1, order)[xi]  # [P, n]: their sorted coordinates, per pair
+    ya = y.gather(2, coord[xi].view(-1, 1, 1).expand(-1, m, 1)).squeeze(-1)  # [P, m]
+    ya, y_order = ya.sort(1)
+    ys = y.gather(1, y_order[..., None].expand(-1, -1, d))  # sorted candidates of every pair
+    ya64 = ya.double()
+    own = torch.arange(pairs)
+
+    # the pilot: exact k-th distances of every _WINDOW_PILOT-th query (in sorted order)
+    pilot = torch.arange(0, n, _WINDOW_PILOT)
+    nu = _kth_sq_dists(
+        xs[:, pilot].contiguous(),
+        ys,
+        xi,
+        own,
+        k,
+        self_pairs=False,
+        metric=metric,
+        chunk_rows=chunk_rows,
+    )[:, : len(pilot)]
+    estimate = nu.sqrt_().repeat_interleave(_WINDOW_PILOT, 1)[:, :n]  # [P, n]
+    # round 1: windows from the estimate
+    reach = estimate.double().mul_(_WINDOW_SCALE)
+    rank = max(1, min(tile, round(tile * (1.0 - _WINDOW_QUANTILE))))
+    lower = _per_tile(xa.double() - reach, tile).kthvalue(rank, -1).values
+    upper = _per_tile(xa.double() + reach, tile).kthvalue(tile + 1 - rank, -1).values
+    windows = _tile_windows(lower, upper, ya64, tile)
+    out = _kth_sq_dists(
+        xs, ys, xi, own, k, self_pairs=False, metric=metric, chunk_rows=chunk_rows, windows=windows
+    )[:, :n]
+    bad = out > _window_gaps(xa, ya, windows, tile)
+    # round 2: the failed queries, with windows from their results; then, should any still
+    # fail, a last round without windows
+    for last_round in (False, True):
+        count = bad.sum(1)
+        width = int(count.max()) if pairs else 0
+        if width == 0:
+            break
+        which = count.nonzero().squeeze(1)  # the pairs with failures
+        position = torch.arange(n).expand(len(which), n)
+        idx = torch.where(bad[which], position, n + position).argsort(1)[:, :width]
+        real = torch.arange(width) < count[which, None]  # the others repeat a failed query
+        idx = torch.where(real, idx, idx[:, :1])
+        xr = xs[xi[which]].gather(1, idx[..., None].expand(-1, -1, d))
+        windows = None
+        if not last_round:
+            xar = xa[which].gather(1, idx)
+            r = out[which].gather(1, idx).double().sqrt_().mul_(1 + 1e-6).add_(1e-30)
+            lower = _per_tile(xar.double() - r, tile).amin(-1)
+            upper = _per_tile(xar.double() + r, tile).amax(-1)
+            windows = _tile_windows(lower, upper, ya64[which], tile)
+        res = _kth_sq_dists(
+            xr,
+            ys,
+            own[: len(which)],
+            which,
+            k,
+            self_pairs=False,
+            metric=metric,
+            chunk_rows=chunk_rows,
+            windows=windows,
+        )[:, :width]
+        slot = torch.where(real, idx, n)  # the repeats go to a spare column
+        merged = torch.cat([out[which], out.new_empty(len(which), 1)], 1)
+        out[which] = merged.scatter_(1, slot, res)[:, :n]
+        if last_round:
+            break
+        still = res > _window_gaps(xar, ya[which], windows, tile)
+        bad = torch.zeros_like(bad)
+        flags = torch.zeros(len(which), n + 1, dtype=torch.bool).scatter_(1, slot, still & real)
+        bad[which] = flags[:, :n]
+    return torch.empty_like(out).scatter_(1, order[xi], out)  # back to the queries' order
+
+
 # --------------------------------------------------------------------------------------------
 # public estimators
+
+
+def _check_knn_args(fn: str, k: object, metric: object, chunk_size: object):
+    k = _check_count(fn, "k", k, 1)
+    if metric not in ("chebyshev", "euclidean"):
+        raise ValueError(f"{fn}: metric must be 'chebyshev' or 'euclidean', got {metric!r}")
+    if chunk_size is not None:
+        chunk_size = _check_count(fn, "chunk_size", chunk_size, 1)
+    return k, chunk_size
+
+
+def _chunk_rows(chunk_size: int | None, m: int, k: int, d: int) -> int:
+    """Query points per pass of :func:`_kth_sq_dists` against ``m`` candidates: ``chunk_size``,
+    or as many as keep ``_BLOCK_MINIMA`` block minima."""
+    tile = _tile_size(d)
+    n_b = max(-(-m // tile), k) * (tile // _BLOCK)
+    return chunk_size if chunk_size is not None else max(tile, _BLOCK_MINIMA // n_b)
+
+
+def _self_sq_dists(pf: Tensor, k: int, metric: Metric, rows: int) -> Tensor:
+    """``[B, n]``: k-th smallest squared distance from each point of ``pf [B, n, d]`` to the other
+    points of its sample (``pf`` already scaled and contiguous)."""
+    own = torch.arange(pf.shape[0])
+    return _kth_sq_dists(pf, pf, own, own, k, self_pairs=True, metric=metric, chunk_rows=rows)
+
+
+def _check_self_distances(fn: str, rho: object, p: Tensor) -> None:
+    if not isinstance(rho, Tensor):
+        raise ValueError(f"{fn}: self_distances must be a torch.Tensor, got {type(rho).__name__}")
+    if tuple(rho.shape) != tuple(p.shape[:-1]):
+        raise ValueError(
+            f"{fn}: self_distances must have p's shape without its last dim, "
+            f"{tuple(p.shape[:-1])}, got {tuple(rho.shape)} (compute it with "
+            "knn_self_distances(p, k, metric))"
+        )
+    if not rho.is_floating_point():
+        raise ValueError(f"{fn}: self_distances must be a float tensor, got dtype {rho.dtype}")
+    if not bool(((rho >= 0) & torch.isfinite(rho)).all()):
+        raise ValueError(f"{fn}: self_distances contains NaN, infinite or negative values")
+
+
+@torch.no_grad()
+def knn_self_distances(
+    p: Tensor,
+    k: int = 3,
+    metric: Metric = "chebyshev",
+    *,
+    chunk_size: int | None = None,
+    dtype: torch.dtype | None = None,
+) -> Tensor:
+    """Distance from every point of ``p`` to its k-th nearest *other* point of the same sample:
+    the ``rho`` of :func:`knn_kl_divergence`, to compute once and pass as its
+    ``self_distances`` when the same ``p`` is scored against many ``q`` (the mixture search
+    scores one demonstration every round).
+
+    The values are exactly the ones :func:`knn_kl_divergence` computes inside (same kernel,
+    same rounding), so ``knn_kl_divergence(p, q, k, metric, self_distances=rho)`` returns
+    bitwise the same estimate as without it, for the same ``k``, ``metric`` and ``dtype``.
+    Not clipped (the estimator clips at ``1e-30`` itself).
+
+    Args:
+        p: samples ``[..., n, d]`` (``n > k``).
+        k: which neighbour. Default ``3``.
+        metric: ``"chebyshev"`` (default) or ``"euclidean"``.
+
+    Keyword Args:
+        chunk_size: as in :func:`knn_kl_divergence`; does not change the result.
+        dtype: compute and output dtype as in :func:`knn_kl_divergence` (default: compute in
+            float32, return in p's float dtype).
+
+    Returns:
+        ``[..., n]``, p's shape without its last dim.
+
+    Raises:
+        ValueError: on a bad ``p`` (shape, NaN/inf, ``n <= k``), ``k``, ``metric``,
+            ``chunk_size`` or ``dtype``.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_flair.divergence import knn_kl_divergence, knn_self_distances
+        >>> g = torch.Generator().manual_seed(0)
+        >>> demo = torch.randn(2000, 2, generator=g)
+        >>> rollouts = torch.randn(8, 1500, 2, generator=g)
+        >>> rho = knn_self_distances(demo)  # once
+        >>> rho.shape
+        torch.Size([2000])
+        >>> torch.equal(knn_kl_divergence(demo, rollouts, self_distances=rho),
+        ...             knn_kl_divergence(demo, rollouts))
+        True
+    """
+    fn = "knn_self_distances"
+    k, chunk_size = _check_knn_args(fn, k, metric, chunk_size)
+    shape = p.shape[:-1] if isinstance(p, Tensor) else None
+    pu, _, _, out_dtype = _check_samples(p, p, dtype, fn)
+    n, d = pu.shape[-2], pu.shape[-1]
+    if n <= k:
+        raise ValueError(f"{fn}: p needs more than k={k} points, got n={n}")
+    pf = pu.reshape(-1, n, d).cpu()
+    scale = _pow2_scale(pf)
+    pf = (pf * scale[:, None, None]).contiguous()
+    rho = _self_sq_dists(pf, k, metric, _chunk_rows(chunk_size, n, k, d)).sqrt_()
+    rho /= scale[:, None]  # back to p's units (exact: a power of two)
+    rho = rho.view(pu.shape[:-1]).expand(shape)
+    return rho.to(device=p.device, dtype=out_dtype)
 
 
 @torch.no_grad()
@@ -394,6 +706,7 @@ def knn_kl_divergence(
     jitter: float = 0.0,
     generator: torch.Generator | None = None,
     dtype: torch.dtype | None = None,
+    self_distances: Tensor | None = None,
 ) -> Tensor:
     r"""k-nearest-neighbour estimate of KL(p‖q) from samples, exactly as the FLAIR authors did.
 
@@ -426,8 +739,12 @@ def knn_kl_divergence(
 
     Memory: no ``n x m`` matrix is formed. A pass holds the block minima of ``chunk_size``
     query points, ``4 * chunk_size * ceil(m / 16)`` bytes in float32 (``m`` rounded up to a
-    whole tile), plus a few MiB of scratch (growing with ``k``) and copies of the inputs,
-    whatever the batch size. Time is ``O(B * (n^2 / 2 + n * m) * d)`` (tiled brute force).
+    whole tile), plus a few MiB of scratch (growing with ``k``) and copies of the inputs (two
+    more, sorted, on the pruned path), whatever the batch size. Time is
+    ``O(B * (n^2 / 2 + n * m) * d)`` (tiled brute force); for ``d <= 6``, ``m >= 2560`` and
+    ``n >= 2560`` the ``p``-to-``q`` part only looks at the candidates in a window around every
+    query tile along one coordinate (module docstring; exact; 1.2x faster at n = m = 3000,
+    d = 4).
 
     Threads: run it with one torch thread (``torch.set_num_threads(1)``, as the tests do). It
     issues many cache-sized ops; with more intra-op threads on a busy machine every op waits
@@ -452,6 +769,11 @@ def knn_kl_divergence(
         dtype: compute and output dtype, ``torch.float32`` or ``torch.float64``. Default:
             compute in float32 (fast; ~1e-7 from a float64 computation) and return the result
             in the inputs' dtype (float64 inputs give a float64 tensor).
+        self_distances: ``rho`` computed beforehand, ``knn_self_distances(p, k, metric)``
+            (shape ``p.shape[:-1]``), for a ``p`` scored against many ``q`` in turn; the
+            within-``p`` search is then skipped and the estimate is bitwise the same (for the
+            same ``k``, ``metric`` and ``dtype``; other values give other estimates, they are
+            not checked). Not with ``jitter``.
 
     Returns:
         The estimates, shape ``[...]`` (the broadcast batch shape).
@@ -459,7 +781,9 @@ def knn_kl_divergence(
     Raises:
         ValueError: on tensors that are not ``[..., points, d]``, mismatched ``d``, batch dims
             that do not broadcast, NaN/inf values, ``n <= k`` or ``m < k``, an unknown
-            ``metric``, or a bad ``k``/``chunk_size``/``jitter``/``dtype``.
+            ``metric``, a bad ``k``/``chunk_size``/``jitter``/``dtype``, or ``self_distances``
+            that are not a float tensor of shape ``p.shape[:-1]`` with finite values ``>= 0``
+            (or come with ``jitter > 0``).
 
     Examples:
         >>> import torch
@@ -474,18 +798,23 @@ def knn_kl_divergence(
         torch.Size([8])
     """
     fn = "knn_kl_divergence"
-    k = _check_count(fn, "k", k, 1)
-    if metric not in ("chebyshev", "euclidean"):
-        raise ValueError(f"{fn}: metric must be 'chebyshev' or 'euclidean', got {metric!r}")
-    if chunk_size is not None:
-        chunk_size = _check_count(fn, "chunk_size", chunk_size, 1)
+    k, chunk_size = _check_knn_args(fn, k, metric, chunk_size)
     if isinstance(jitter, bool) or not isinstance(jitter, int | float):
         raise ValueError(f"{fn}: jitter must be a float >= 0, got {jitter!r}")
     if not (math.isfinite(jitter) and jitter >= 0):
         raise ValueError(f"{fn}: jitter must be a finite float >= 0, got {jitter!r}")
     if generator is not None and not isinstance(generator, torch.Generator):
         raise ValueError(f"{fn}: generator must be a torch.Generator, got {type(generator)}")
+    given = p
     p, q, batch, out_dtype = _check_samples(p, q, dtype, fn)
+    if self_distances is not None:
+        _check_self_distances(fn, self_distances, given)
+        if jitter > 0:
+            raise ValueError(
+                f"{fn}: self_distances cannot be combined with jitter > 0 (the jittered p has "
+                "other within-sample distances)"
+            )
+        self_distances = self_distances[_unexpand_index(given)]
     dtype = p.dtype
     n, d, m = p.shape[-2], p.shape[-1], q.shape[-2]
     if n <= k:
@@ -501,17 +830,22 @@ def knn_kl_divergence(
     scale = _pow2_scale(pf)  # per sample of p; each (p, q) pair uses its p's scale
     pf = (pf * scale[:, None, None]).contiguous()
     qf = (q.reshape(-1, m, d).cpu()[pair_q] * scale[pair_p, None, None]).contiguous()
-    tile = _tile_size(d)
-    n_b = max(-(-m // tile), k) * (tile // _BLOCK)
-    rows = chunk_size if chunk_size is not None else max(tile, _BLOCK_MINIMA // n_b)
-    own = torch.arange(pf.shape[0])
-    rho2 = _kth_sq_dists(pf, pf, own, own, k, self_pairs=True, metric=metric, chunk_rows=rows)
-    pairs = torch.arange(len(pair_p))
-    nu2 = _kth_sq_dists(pf, qf, pair_p, pairs, k, self_pairs=False, metric=metric, chunk_rows=rows)
+    rows = _chunk_rows(chunk_size, m, k, d)
+    if self_distances is None:
+        rho = _self_sq_dists(pf, k, metric, _chunk_rows(chunk_size, n, k, d)).sqrt_()
+    else:  # the caller's rho, in p's scaled units (exact: the scales are powers of two)
+        rho = self_distances.reshape(-1, n).cpu().to(dtype) * scale[:, None]
+    if d <= _WINDOW_MAX_D and m >= _WINDOW_MIN_M and n >= _WINDOW_MIN_N:
+        nu2 = _kth_sq_dists_windowed(pf, qf, pair_p, k, metric=metric, chunk_rows=rows)
+    else:
+        pairs = torch.arange(len(pair_p))
+        nu2 = _kth_sq_dists(
+            pf, qf, pair_p, pairs, k, self_pairs=False, metric=metric, chunk_rows=rows
+        )
     # both distances of a pair are in its p's units, so the scale cancels in the difference
     clip = (_CLIP * scale)[:, None]
     # logs and means in float64: cheap, and keeps float32 rounding out of the n-term sums
-    log_rho = rho2.sqrt_().clamp_min_(clip).double().log_().mean(-1)
+    log_rho = rho.clamp_min_(clip).double().log_().mean(-1)
     log_nu = nu2.sqrt_().clamp_min_(clip[pair_p]).double().log_().mean(-1)
     kl = math.log(m) - math.log(n - 1) + d * (log_nu[inverse] - log_rho[p_of])
     return kl.view(batch).to(device=device, dtype=out_dtype)

@@ -183,10 +183,19 @@ def _check_positive_int(name: str, value: Any, minimum: int = 1) -> int:
 
 
 def _default_kl(k: int) -> Callable[[Tensor, Tensor], Tensor]:
-    from torchrl_flair.divergence import knn_kl_divergence
+    """The search's estimator: k-NN KL, Chebyshev. ``p`` (the demonstration) is the same every
+    round, so its within-sample k-th neighbour distances are computed on the first call and
+    passed as ``self_distances`` from then on (the estimates are bitwise the same)."""
+    from torchrl_flair.divergence import knn_kl_divergence, knn_self_distances
+
+    cache: dict[str, Tensor] = {}
 
     def kl(p: Tensor, q: Tensor) -> Tensor:
-        return knn_kl_divergence(p, q, k=k, metric="chebyshev")
+        rho = cache.get("rho")
+        if rho is None or cache["p"] is not p:
+            rho = cache["rho"] = knn_self_distances(p, k=k, metric="chebyshev")
+            cache["p"] = p
+        return knn_kl_divergence(p, q, k=k, metric="chebyshev", self_distances=rho)
 
     return kl
 
@@ -219,8 +228,10 @@ def optimize_mixture(
     budget); all ``C × mix_repeats`` episodes run in one batched rollout, candidate ``c``'s
     ``mix_repeats`` episodes are concatenated into ``q_c`` ``[mix_repeats·T, d]`` and one batched
     estimator call gives ``KL(p ‖ q_c)`` for every candidate, where ``p`` are the
-    demonstration's R·T states (the reference's "3T" expert states). The best candidate of the
-    whole search is kept. The search stops once the best KL is below ``epsilon``
+    demonstration's R·T states (the reference's "3T" expert states); ``p``'s within-sample
+    neighbour distances are computed once per search
+    (:func:`~torchrl_flair.divergence.knn_self_distances`), not once per round. The best
+    candidate of the whole search is kept. The search stops once the best KL is below ``epsilon``
     (``stopped_early``) or when the next candidate would exceed ``max_episodes``. With one
     prototype it only evaluates ``w = [1]``.
 
