@@ -121,26 +121,26 @@ def test_separability_ip_experts(shipped):
     assert report["ratio"] >= 3.0 and report["kl_stride"] == 1
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="Lunar within-style trajectories differ about as much "
-    "as the closest styles (measured ratio 0.54 raw, 0.94 without rest states); "
-    "see docs/datasets.md",
-)
 def test_separability_lunar_experts_target(shipped):
+    """Target: every pair of Lunar strategies >= 3x the median within-demo KL, rest states
+    dropped (measured 8.78 at stride 2, 3.64 at stride 1; see docs/datasets.md)."""
     pytest.importorskip("torchrl_flair.divergence")
     out = heterogeneity(shipped["lunar_experts"], stride=2, drop_repeats=True)
-    assert out["ratio"] >= 3.0
+    assert out["ratio"] >= 3.0, (out["min_off_diagonal"], out["median_floor"])
+    report = json.loads((dataset_path("lunar_experts") / "report.json").read_text())
+    assert report["kl_stride"] == 1 and report["drop_repeats"]["ratio"] >= 3.0
 
 
 def test_lunar_experts_report_is_what_it_says(shipped):
     pytest.importorskip("torchrl_flair.divergence")
     report = json.loads((dataset_path("lunar_experts") / "report.json").read_text())
-    assert report["repeated_state_fraction"] > 0.2  # the lander rests for ~40% of the steps
+    assert report["repeated_state_fraction"] > 0.2  # the lander rests for ~26% of the steps
     out = heterogeneity(shipped["lunar_experts"], stride=1, drop_repeats=True)
     assert out["ratio"] == pytest.approx(report["drop_repeats"]["ratio"], rel=1e-4)
     off = out["kl"][~torch.eye(10, dtype=torch.bool)]
-    assert float(off.median()) > 1.2 * out["median_floor"]  # measured 1.49: weakly separable
+    assert float(off.median()) > 3 * out["median_floor"]  # measured 4.4
+    returns = torch.tensor(report["returns"])  # every trajectory rests on the pad: +100 a step
+    assert float(returns.min()) > 3000  # measured 5658 (rest by step 445)
 
 
 def test_heterogeneity_checks_input():

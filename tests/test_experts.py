@@ -150,8 +150,10 @@ def test_factories_are_seeded():
 def test_bad_arguments_raise():
     with pytest.raises(ValueError, match="gains"):
         InvertedPendulumExpert(gains="wobbly")
-    with pytest.raises(ValueError, match="y_approach"):
-        LunarLanderExpert(y_approach=0.2, y_final=0.3)
+    with pytest.raises(ValueError, match="descend"):
+        LunarLanderExpert(y_turn=0.5, y_cross=0.6)
+    with pytest.raises(ValueError, match="pad"):
+        LunarLanderExpert(x_land=0.3)
     with pytest.raises(ValueError, match="std"):
         CartpoleSwingupExpert(std=0.0)
     with pytest.raises(ValueError, match="observations of size 4"):
@@ -186,7 +188,7 @@ def test_actor_samples_scores_and_is_seedable():
 
 
 def test_actor_rollout_is_reproducible():
-    actor = expert_actor(LunarLanderExpert(x_approach=0.3))
+    actor = expert_actor(LunarLanderExpert(x_turn=0.3))
 
     def run():
         torch.manual_seed(0)
@@ -226,15 +228,23 @@ def test_lunar_lander_styles_land_and_differ():
     experts = lunar_lander_styles()
     td = _rollout("LunarLanderContinuous", experts, 500)
     ret, alive = _episode_returns(td)
-    assert int((ret > 100).sum()) >= 8, ret  # measured: all 10 above 200
+    # measured over 1600 sampled episodes (160 env seeds): 1599 rest on the pad (return >= 131);
+    # right-hook once overshot its turn after a strong upward push and left the screen
+    assert int((ret > 100).sum()) >= 9, ret
     obs = td["next", "observation"]
-    mid = alive & (obs[..., 1] > 0.2) & (obs[..., 1] < 0.6)
-    x_mid = (obs[..., 0] * mid).sum(1) / mid.sum(1)  # mean x on the way down
-    names = [e.name for e in experts]
-    assert x_mid[names.index("approach-right")] - x_mid[names.index("approach-left")] > 0.3
-    assert x_mid[names.index("land-right")] - x_mid[names.index("land-left")] > 0.08
-    low = (alive & (obs[..., 1] > 0.3)).sum(1)  # steps spent above y = 0.3
-    assert low[names.index("slow-descent")] > low[names.index("fast-descent")] + 20
+    end = alive.sum(1) - 1  # the step the episode ended (at rest)
+    rest = obs[torch.arange(len(experts)), end]
+    x_land = torch.stack([e.x_land for e in experts])
+    landed = ret > 100
+    assert float((rest[landed, 0] - x_land[landed]).abs().max()) < 0.15  # measured <= 0.1
+    # each style flies its own path: x where it first descends through y = 1.2, ..., 0.4
+    levels = torch.tensor([1.2, 1.0, 0.8, 0.6, 0.4])
+    below = (obs[..., 1:2] < levels) & alive[..., None]  # [10, T, 5]
+    first = below.float().argmax(1)  # [10, 5]
+    x_at = torch.gather(obs[..., 0], 1, first)
+    dist = torch.cdist(x_at[landed], x_at[landed], p=float("inf"))
+    dist = dist + 10 * torch.eye(int(landed.sum()))
+    assert float(dist.min()) > 0.05, x_at  # measured >= 0.095 over 30 env seeds
 
 
 def test_cartpole_styles_swing_up_and_differ():
