@@ -172,10 +172,8 @@ class AIRLTrainer:
         self.demo = demonstration
         self.demo_horizon = int(demonstration.batch_size[1])
         self.train_horizon = int(cfg.train_horizon or self.demo_horizon)
-        states = demonstration["observation"].reshape(-1, obs_dim)
-        if cfg.normalize_reward_inputs:
-            self.input_loc = states.mean(0)
-            self.input_scale = states.std(0).clamp_min(1e-6)
+        if cfg.normalize_reward_inputs:  # the same standardisation as policy_kl(standardized=)
+            self.input_loc, self.input_scale = _standardizer(demonstration)
         else:
             self.input_loc = torch.zeros(obs_dim)
             self.input_scale = torch.ones(obs_dim)
