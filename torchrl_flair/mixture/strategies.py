@@ -290,18 +290,12 @@ class DirichletCEMStrategy(SearchStrategy):
         m, n = num_prototypes, num_candidates
         gen = round_generator(seed, round_index, 0)
         eye = _one_hots_left(history, m, n)
-        out = [eye]
-        left = n - eye.shape[0]
-        first = eye.shape[0] > 0 or not history  # still in the one-hot round(s)
+        if eye.shape[0] > 0 or not history:  # still in the one-hot round(s)
+            return _initial_design(eye, m, n, gen)
         mu, kappa = self.proposal(history, m)
-        if left > 0:
-            centre = torch.full((m,), 1.0 / m, dtype=torch.float64) if first else mu
-            out.append(centre.view(1, m))
-            left -= 1
-        if left > 0:
-            alpha = torch.ones(m, dtype=torch.float64) if first else kappa * mu
-            alpha = alpha.clamp_min(self.min_alpha)
-            out.append(_dirichlet(alpha, left, gen))
+        out = [mu.view(1, m)]
+        if n > 1:
+            out.append(_dirichlet((kappa * mu).clamp_min(self.min_alpha), n - 1, gen))
         return torch.cat([o.to(torch.float32) for o in out]).contiguous()
 
 
