@@ -63,10 +63,9 @@ def test_config_checks():
         DIAYNConfig.from_dict({"n_skill": 3})
     with pytest.raises(ValueError, match="total_frames"):
         DIAYNConfig.from_dict({"total_frames": 0})
-    yaml = OmegaConf.load(ROOT / "recipes/config/diayn/inverted_pendulum.yaml")
-    DIAYNConfig.from_dict(OmegaConf.to_container(yaml.diayn, resolve=True))
-    yaml = OmegaConf.load(ROOT / "recipes/config/diayn/lunar_lander.yaml")
-    DIAYNConfig.from_dict(OmegaConf.to_container(yaml.diayn, resolve=True))
+    for path in sorted((ROOT / "recipes/config/diayn").glob("*.yaml")):  # every shipped config
+        yaml = OmegaConf.load(path)
+        DIAYNConfig.from_dict(OmegaConf.to_container(yaml.diayn, resolve=True))
 
 
 def test_skill_rollout_keeps_skill():

@@ -1,0 +1,49 @@
+# DIAYN skills on BipedalWalker (T = 1000): a budget-bounded attempt, measured on the 2-core box
+# (docs/datasets.md, "DIAYN on other envs"). Run: python recipes/diayn.py --config-name bipedal_walker
+# Training uses the *standard* protocol with 500-step episodes: a fall ends the episode with
+# -100 (under the reference protocol gymnasium would keep paying -100 per step after a fall,
+# swamping r_z). task_reward_weight 0.1, as for Lunar: 0.1·(-100) = -10 for a fall, against
+# log N = 2.3 per step for a recognisable skill, so falling early is not an escape from a
+# negative r_z, while r_z still dominates the per-step signal (DIAYN-sum, DIAYN_NOTES.md §4).
+# The reference's own DIAYN run reached env returns of at most +71 in 3.4 h (DIAYN_NOTES.md).
+env: BipedalWalker
+seed: 0
+out_dir: runs/diayn/bipedal_walker/seed${seed}
+resume: true
+progress: true
+threads: 1
+demos:
+  make: true
+  repeats: 3
+  horizon: 1000
+  seed: 2000
+  deterministic: true   # record the skills' mean actions (true) or sampled ones (false)
+  out: null
+diayn:
+  n_skills: 10
+  total_frames: 300000
+  num_envs: 10
+  frames_per_batch: 200
+  train_horizon: 500
+  protocol: standard
+  init_random_frames: 5000
+  utd: 0.4
+  batch_size: 256
+  hidden: [64, 64]
+  disc_hidden: [64, 64]
+  obs_scale: null
+  lr: 0.0003
+  disc_lr: 0.0003
+  gamma: 0.99
+  tau: 0.005
+  alpha: 0.1
+  task_reward_weight: 0.1
+  skill_reward_weight: 1.0
+  eval_every: 50000
+  eval_horizon: 1000
+  checkpoint_every: 10000
+hydra:
+  run:
+    dir: ${out_dir}
+  job:
+    chdir: false
