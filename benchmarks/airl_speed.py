@@ -4,7 +4,11 @@ Measures, in one run on InvertedPendulum (reference protocol):
 
 * raw single-env gymnasium steps/s (``flair_envs/InvertedPendulumRef-v0``, random actions);
 * the AIRL loop's env-steps/s over whole iterations (collect + discriminator + PPO), and the
-  seconds per iteration spent collecting, in the 10 discriminator steps and in the PPO update.
+  seconds per iteration spent collecting, in the discriminator steps and in the PPO update.
+
+The discriminator defaults to the IP recipe's 40 steps of 128 + 128 transitions
+(``recipes/config/airl/inverted_pendulum.yaml``); ``--disc-steps 10 --disc-batch 32`` gives the
+reference's.
 
 Run: ``python benchmarks/airl_speed.py`` (``--quick`` for a smoke run).
 """
@@ -31,6 +35,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--iterations", type=int, default=6)
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--disc-steps", type=int, default=40)
+    parser.add_argument("--disc-batch", type=int, default=128)
     args = parser.parse_args()
     torch.set_num_threads(1)
     from flair_envs.experts import expert_actor, inverted_pendulum_styles
@@ -52,6 +58,8 @@ def main() -> None:
         train_horizon=horizon,
         eval_every=10_000,
         init_log_std=-0.5,
+        disc_steps=args.disc_steps,
+        disc_batch=args.disc_batch,
         ppo=PPOConfig(num_envs=num_envs, minibatch_size=500, lr=1e-3),
     )
     trainer = AIRLTrainer(demo, "InvertedPendulum", cfg, seed=0, progress=False)
@@ -78,7 +86,8 @@ def main() -> None:
     print(f"# command: {command_line()}")
     print(
         f"# batch: {num_envs} envs x {horizon} steps = {num_envs * horizon} steps/iteration, "
-        f"{iters} iterations"
+        f"{iters} iterations; discriminator {args.disc_steps} steps x {args.disc_batch} + "
+        f"{args.disc_batch} transitions"
     )
     print(f"raw gymnasium IP (1 env)      {raw:10.0f} steps/s")
     print(f"AIRL loop (collect+D+PPO)     {loop:10.0f} steps/s  ({loop / raw:.2f}x raw)")

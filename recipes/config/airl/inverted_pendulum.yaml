@@ -16,8 +16,8 @@ demo:
 airl:
   iterations: 100
   train_horizon: 250  # shorter training episodes: more starts per batch; eval uses T=1000
-  disc_steps: 10
-  disc_batch: 32
+  disc_steps: 40       # reference 10 x 32: a 16x stronger discriminator keeps the adversarial
+  disc_batch: 128      # game stable on IP (benchmarks/RESULTS.md, "AIRL learning check")
   disc_lr: 0.001
   l2_strategy: 0.01
   gamma_d: 1.0
