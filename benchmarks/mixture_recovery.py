@@ -12,6 +12,7 @@ Usage::
     .venv/bin/python benchmarks/mixture_recovery.py                       # 5-bank, R = 3
     .venv/bin/python benchmarks/mixture_recovery.py --trajectories 10     # more demo data
     .venv/bin/python benchmarks/mixture_recovery.py --bank 3 --budgets 300 --seeds 10
+    .venv/bin/python benchmarks/mixture_recovery.py --trajectories 10 --mix-repeats 6
 """
 
 from __future__ import annotations
@@ -36,6 +37,8 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--budgets", default="225,900", help="episode budgets, comma-separated")
     parser.add_argument("--strategies", default="reference,gp")
+    parser.add_argument("--mix-repeats", type=int, default=3, help="episodes per candidate")
+    parser.add_argument("--num-envs", type=int, default=30, help="episodes per round")
     args = parser.parse_args()
     torch.set_num_threads(1)
     sys.path.insert(0, str(ROOT / "tests"))
@@ -48,7 +51,10 @@ def main() -> None:
     bank = PolicyBank(_five_experts() if args.bank == 5 else _experts(STYLES3))
     w_true = torch.tensor((0.1, 0.3, 0.2, 0.25, 0.15) if args.bank == 5 else (0.2, 0.5, 0.3))
     demo = _record(bank, w_true, horizon=1000, seed=11, repeats=args.trajectories)
-    print(f"# bank {args.bank}, true weights {w_true.tolist()}, demo {list(demo.batch_size)}")
+    print(
+        f"# bank {args.bank}, true weights {[round(w, 3) for w in w_true.tolist()]}, demo "
+        f"{list(demo.batch_size)}, mix_repeats {args.mix_repeats}, num_envs {args.num_envs}"
+    )
     gp = GaussianProcessStrategy()
 
     def denoised(result) -> torch.Tensor:
@@ -68,6 +74,8 @@ def main() -> None:
                     bank,
                     ENV,
                     max_episodes=budget,
+                    mix_repeats=args.mix_repeats,
+                    num_envs=args.num_envs,
                     strategy=strategy,
                     epsilon=1e-3,
                     seed=seed,
