@@ -108,6 +108,8 @@ def run_quickstart(
             iterations=airl_iterations,
             train_horizon=250,
             init_log_std=-0.5,
+            disc_steps=40,  # the IP recipe's discriminator (recipes/config/airl)
+            disc_batch=128,
             eval_every=5,
             eval_episodes=3,
             checkpoint_every=5,
