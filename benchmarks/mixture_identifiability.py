@@ -34,15 +34,15 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     sys.path.insert(0, str(ROOT / "tests"))
-    from test_mixture_search import ENV, STYLES3, _experts, _five_experts, _record
+    from test_mixture_search import ENV, RECOVERY_WEIGHTS, _record, recovery_bank
 
     from torchrl_flair.divergence import knn_kl_divergence
     from torchrl_flair.mixture import BatchedMixtureRollout
     from torchrl_flair.modules import PolicyBank
 
     print(f"# {machine_info()}\n# command: {command_line()}")
-    experts = _five_experts() if args.bank == 5 else _experts(STYLES3)
-    w_true = torch.tensor([0.1, 0.3, 0.2, 0.25, 0.15] if args.bank == 5 else [0.2, 0.5, 0.3])
+    experts = recovery_bank(args.bank)
+    w_true = torch.tensor(RECOVERY_WEIGHTS[args.bank])
     print(f"bank: {[e.name for e in experts]}, true weights {w_true.tolist()}")
     bank = PolicyBank(experts)
     demo = _record(bank, w_true, horizon=1000, seed=11)  # as the slow recovery test

@@ -42,14 +42,14 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     sys.path.insert(0, str(ROOT / "tests"))
-    from test_mixture_search import ENV, STYLES3, _experts, _five_experts, _record
+    from test_mixture_search import ENV, RECOVERY_WEIGHTS, _record, recovery_bank
 
     from torchrl_flair.mixture import GaussianProcessStrategy, optimize_mixture
     from torchrl_flair.modules import PolicyBank
 
     print(f"# {machine_info()}\n# command: {command_line()}")
-    bank = PolicyBank(_five_experts() if args.bank == 5 else _experts(STYLES3))
-    w_true = torch.tensor((0.1, 0.3, 0.2, 0.25, 0.15) if args.bank == 5 else (0.2, 0.5, 0.3))
+    bank = PolicyBank(recovery_bank(args.bank))
+    w_true = torch.tensor(RECOVERY_WEIGHTS[args.bank])
     demo = _record(bank, w_true, horizon=1000, seed=11, repeats=args.trajectories)
     print(
         f"# bank {args.bank}, true weights {[round(w, 3) for w in w_true.tolist()]}, demo "

@@ -521,18 +521,27 @@ def _five_experts():
     return [*_experts(("left", "right", "wide-sway", "near-right-tight")), soft]
 
 
+#: the known mixtures of the full-size recovery check (also used by benchmarks/mixture_*.py)
+RECOVERY_WEIGHTS = {3: (0.2, 0.5, 0.3), 5: (0.1, 0.3, 0.2, 0.25, 0.15)}
+
+
+def recovery_bank(m: int) -> list:
+    """The experts of the full-size recovery check with ``m`` prototypes (3 or 5)."""
+    return _experts(STYLES3) if m == 3 else _five_experts()
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(7200)
 @pytest.mark.parametrize(
     ("m", "weights", "budget"),
-    [(3, (0.2, 0.5, 0.3), 300), (5, (0.1, 0.3, 0.2, 0.25, 0.15), 900)],
+    [(3, RECOVERY_WEIGHTS[3], 300), (5, RECOVERY_WEIGHTS[5], 900)],
     ids=["3-prototypes", "5-prototypes"],
 )
 def test_full_size_recovery_and_gp_efficiency(m, weights, budget):
     """Full horizon (T = 1000), R = 3: recovery by the GP search on a quarter of the
     reference's budget, and the GP search reaching the reference's final KL in <= 1/4 of its
     episodes (median of 10 seeds)."""
-    bank = PolicyBank(_experts(STYLES3) if m == 3 else _five_experts())
+    bank = PolicyBank(recovery_bank(m))
     weights = torch.tensor(weights)
     demo = _record(bank, weights, horizon=1000, seed=11)
     ratios, l1_ref, l1_gp = [], [], []
