@@ -56,7 +56,7 @@ def run(cfg: DictConfig) -> dict:
 
     from torchrl_flair.data import DemonstrationSet
     from torchrl_flair.data.validation import TRANSITION_KEYS
-    from torchrl_flair.datasets import heterogeneity
+    from torchrl_flair.datasets import heterogeneity, select_distinct
     from torchrl_flair.diayn import DIAYNConfig, DIAYNTrainer, skill_rollout
 
     torch.set_num_threads(int(cfg.threads))
@@ -94,15 +94,39 @@ def run(cfg: DictConfig) -> dict:
     }
     if cfg.demos.make:
         reps, horizon = int(cfg.demos.repeats), int(cfg.demos.horizon)
-        td = skill_rollout(
-            cfg.env,
-            trainer.actor,
-            dcfg.n_skills,
-            repeats=reps,
-            horizon=horizon,
-            seed=int(cfg.demos.seed),
-            deterministic=bool(cfg.demos.get("deterministic", False)),
-        )
+        deterministic = bool(cfg.demos.get("deterministic", False))
+
+        def record(seed: int):
+            return skill_rollout(
+                cfg.env,
+                trainer.actor,
+                dcfg.n_skills,
+                repeats=reps,
+                horizon=horizon,
+                seed=seed,
+                deterministic=deterministic,
+            )
+
+        skills = list(range(dcfg.n_skills))
+        select = cfg.demos.get("select")
+        if select is not None:
+            # choose the most separable skills on rollouts of their own seed, then record the
+            # set on demos.seed, so the reported separability is measured on fresh rollouts
+            pick = record(int(cfg.demos.select_seed))
+            h = heterogeneity([pick[k]["observation"] for k in skills])
+            skills, ratio = select_distinct(h["kl"], h["floor"], int(select))
+            result["selection"] = {
+                "skills": skills,
+                "seed": int(cfg.demos.select_seed),
+                "ratio_on_selection_rollouts": ratio,
+                "ratio_all_skills": h["ratio"],
+            }
+            print(
+                f"[diayn] selected skills {skills} (ratio {ratio:.2f} on seed "
+                f"{int(cfg.demos.select_seed)}; all {dcfg.n_skills}: {h['ratio']:.2f})",
+                file=sys.stderr,
+            )
+        td = record(int(cfg.demos.seed))
         result["skills"] = skill_summary(trainer, td)
         keep = [k for k in TRANSITION_KEYS if k in td.keys(True, True)]
         demos = DemonstrationSet(
@@ -112,21 +136,23 @@ def run(cfg: DictConfig) -> dict:
                 "source": "diayn",
                 "protocol": "reference",  # skill_rollout records exactly T steps
                 "train_protocol": dcfg.protocol,
-                "actions": "mean" if cfg.demos.get("deterministic", False) else "sampled",
+                "actions": "mean" if deterministic else "sampled",
                 "seed": int(cfg.seed),
                 "frames": trainer.frames,
+                "n_skills": dcfg.n_skills,
+                "skills": skills,
                 "policy": "policy.safetensors (skill-conditioned actor)",
             },
         )
-        for k in range(dcfg.n_skills):
+        for strategy, k in enumerate(skills):
             demo = td[k].select(*keep).clone()
             demo["next", "done"][:, -1] = True
-            demo.set("strategy", torch.full(demo.batch_size, k, dtype=torch.int64))
+            demo.set("strategy", torch.full(demo.batch_size, strategy, dtype=torch.int64))
             sk = result["skills"]
             demos.append(
                 demo,
                 info={
-                    "strategy": k,
+                    "strategy": strategy,
                     "skill": k,
                     "return_mean": round(sk["return_mean"][k], 3),
                     "x_mean": round(sk["x_mean"][k], 4),
@@ -155,12 +181,15 @@ def run(cfg: DictConfig) -> dict:
                 "command": " ".join(["python recipes/diayn.py", *sys.argv[1:]]),
                 "seed": int(cfg.seed),
                 "commit": commit or None,
-                "env_steps": trainer.frames + dcfg.n_skills * reps * horizon,
+                # recording, plus the selection rollouts when skills were selected
+                "env_steps": trainer.frames
+                + dcfg.n_skills * reps * horizon * (1 if select is None else 2),
                 "training_frames": trainer.frames,
                 "updates": trainer.updates,
                 "minutes": round(trainer.seconds / 60, 2),
                 "versions": {},
                 "heterogeneity": result.get("heterogeneity"),
+                "selection": result.get("selection"),
                 "policy": "policy.safetensors: torchrl_flair.diayn.make_skill_actor("
                 f"{trainer.obs_dim}, {dcfg.n_skills}, spec, {list(dcfg.hidden)})",
             }

@@ -206,3 +206,48 @@ def test_cli_regenerates(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     again, _ = make_demos.build(_cfg(env="LunarLanderContinuous", count=2, horizon=15))
     assert DemonstrationSet.load(out).equals(again)
+
+
+def test_select_distinct_is_the_best_subset():
+    import itertools
+
+    from torchrl_flair.datasets import select_distinct
+
+    g = torch.Generator().manual_seed(3)
+    kl = torch.rand(7, 7, generator=g) * 10 + 1
+    kl.fill_diagonal_(float("nan"))
+    floor = torch.rand(7, generator=g) * 3 - 1  # negative floors count by magnitude
+
+    def ratio(sub):
+        off = min(float(kl[i, j]) for i in sub for j in sub if i != j)
+        return off / float(floor[list(sub)].abs().median())
+
+    best = max(itertools.combinations(range(7), 4), key=ratio)
+    chosen, r = select_distinct(kl, floor, 4)
+    assert chosen == list(best) and r == pytest.approx(ratio(best))
+    greedy, rg = select_distinct(kl, floor, 4, max_subsets=1)
+    assert len(set(greedy)) == 4 and greedy == sorted(greedy)
+    assert rg == pytest.approx(ratio(greedy)) and rg <= r + 1e-12
+    # heterogeneity's own ratio of the chosen demos is the one returned
+    states = [torch.randn(3, 120, 2, generator=g) + 3 * i * (i % 2) for i in range(5)]
+    h = heterogeneity(states)
+    idx, got = select_distinct(h["kl"], h["floor"], 3)
+    assert heterogeneity([states[i] for i in idx])["ratio"] == pytest.approx(got)
+
+
+@pytest.mark.parametrize(
+    ("kl", "floor", "count", "match"),
+    [
+        (torch.zeros(3, 4), torch.zeros(3), 2, "square"),
+        (torch.ones(3, 3), torch.ones(2), 2, "floor must have shape"),
+        (torch.full((3, 3), float("inf")), torch.ones(3), 2, "finite"),
+        (torch.ones(3, 3), torch.ones(3), 1, "count must be"),
+        (torch.ones(3, 3), torch.ones(3), 4, "count must be"),
+        (torch.ones(3, 3), torch.ones(3), True, "count must be"),
+    ],
+)
+def test_select_distinct_checks_input(kl, floor, count, match):
+    from torchrl_flair.datasets import select_distinct
+
+    with pytest.raises(ValueError, match=match):
+        select_distinct(kl, floor, count)

@@ -136,6 +136,15 @@ def test_recipe_smoke(tmp_path):
     mean_demos = DemonstrationSet.load(run / "demos", env="InvertedPendulum")
     assert mean_demos.metadata["actions"] == "mean"
     assert not torch.equal(mean_demos[0]["action"], demos[0]["action"][:2])
+    cfg.demos.select = 2  # keep the 2 most separable of the 3 skills, chosen on other rollouts
+    picked = recipe.run(cfg)
+    chosen = picked["selection"]["skills"]
+    assert len(chosen) == 2 and picked["selection"]["seed"] == cfg.demos.select_seed
+    two = DemonstrationSet.load(run / "demos", env="InvertedPendulum")
+    assert len(two) == 2 and two.metadata["skills"] == chosen
+    assert [d["skill"] for d in two.info] == chosen
+    assert bool((two[1]["strategy"] == 1).all())  # strategies renumbered 0..count-1
+    assert torch.equal(two[1]["action"], mean_demos[chosen[1]]["action"])  # same seed, skill
 
 
 def test_shipped_ip_diayn_policy_loads():

@@ -1,4 +1,5 @@
-"""Shipped demonstration sets: :func:`load_dataset`, :func:`list_datasets`, :func:`heterogeneity`.
+"""Shipped demonstration sets: :func:`load_dataset`, :func:`list_datasets`, :func:`heterogeneity`,
+:func:`select_distinct`.
 
 Each shipped set is a :class:`~torchrl_flair.data.DemonstrationSet` folder inside this package
 (``torchrl_flair/datasets/<name>/``) with a ``provenance.json`` next to it (the command that made
@@ -16,7 +17,9 @@ Examples:
 
 from __future__ import annotations
 
+import itertools
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +34,7 @@ __all__ = [
     "list_datasets",
     "load_dataset",
     "provenance",
+    "select_distinct",
 ]
 
 #: The folder holding the shipped sets.
@@ -196,3 +200,86 @@ def heterogeneity(
         "ratio": float(off.min()) / max(median_floor, 1e-12),
         "argmin_pair": (amin // n, amin % n),
     }
+
+
+def _subset_ratios(kl: torch.Tensor, floor: torch.Tensor, subsets: torch.Tensor) -> torch.Tensor:
+    """Separability ratio of every row of ``subsets [S, c]`` (indices into ``kl``/``floor``)."""
+    sub = kl[subsets[:, :, None], subsets[:, None, :]]  # [S, c, c], NaN diagonal
+    off = torch.where(torch.isnan(sub), torch.inf, sub).flatten(1).amin(1)
+    med = floor.abs()[subsets].median(1).values  # lower median, as heterogeneity's
+    return off / med.clamp_min(1e-12)
+
+
+def select_distinct(
+    kl: torch.Tensor,
+    floor: torch.Tensor,
+    count: int,
+    *,
+    max_subsets: int = 500_000,
+) -> tuple[list[int], float]:
+    """The ``count`` demonstrations whose pairwise KL is largest against their noise floor.
+
+    Maximises the separability ratio of :func:`heterogeneity` (smallest off-diagonal KL of the
+    subset / median ``|floor|`` of the subset) over all subsets of size ``count`` when there
+    are at most ``max_subsets`` of them, else greedily (start from the best pair, add the demo
+    that keeps the ratio highest). Used to pick, e.g., 10 DIAYN skills out of 20 trained ones.
+    Select on one set of rollouts and report the ratio on fresh ones: the maximum over
+    subsets is biased upwards on the rollouts it was chosen on.
+
+    Args:
+        kl: ``[n, n]`` pairwise KL, diagonal NaN (``heterogeneity(...)["kl"]``).
+        floor: ``[n]`` within-demonstration KL (``heterogeneity(...)["floor"]``).
+        count: how many to keep, ``2 <= count <= n``.
+
+    Keyword Args:
+        max_subsets: above this many subsets the search is greedy.
+
+    Returns:
+        ``(indices, ratio)``: the chosen indices, ascending, and their ratio.
+
+    Raises:
+        ValueError: for a ``kl`` that is not square, a ``floor`` of another length, non-finite
+            off-diagonal values or a ``count`` out of range.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_flair.datasets import heterogeneity, select_distinct
+        >>> g = torch.Generator().manual_seed(0)
+        >>> centres = [0.0, 0.1, 4.0, 8.0]  # the first two are near-duplicates
+        >>> states = [torch.randn(3, 200, 2, generator=g) + c for c in centres]
+        >>> h = heterogeneity(states)
+        >>> select_distinct(h["kl"], h["floor"], 3)[0] in ([0, 2, 3], [1, 2, 3])
+        True
+    """
+    kl, floor = torch.as_tensor(kl, dtype=torch.float64), torch.as_tensor(floor).double()
+    if kl.dim() != 2 or kl.shape[0] != kl.shape[1]:
+        raise ValueError(f"kl must be a square [n, n] matrix, got shape {tuple(kl.shape)}")
+    n = kl.shape[0]
+    if floor.shape != (n,):
+        raise ValueError(f"floor must have shape [{n}], got {tuple(floor.shape)}")
+    off_diag = ~torch.eye(n, dtype=torch.bool)
+    if not bool(torch.isfinite(kl[off_diag]).all()) or not bool(torch.isfinite(floor).all()):
+        raise ValueError("kl (off the diagonal) and floor must be finite")
+    if isinstance(count, bool) or not isinstance(count, int) or not 2 <= count <= n:
+        raise ValueError(f"count must be an int in [2, {n}], got {count!r}")
+    kl = kl.masked_fill(~off_diag, math.nan)
+    if math.comb(n, count) <= max_subsets:
+        best, best_ratio = None, -math.inf
+        combos = itertools.combinations(range(n), count)
+        while chunk := list(itertools.islice(combos, 20_000)):
+            subsets = torch.tensor(chunk)
+            ratios = _subset_ratios(kl, floor, subsets)
+            i = int(torch.argmax(ratios))
+            if float(ratios[i]) > best_ratio:
+                best, best_ratio = subsets[i].tolist(), float(ratios[i])
+        return best, best_ratio
+    sym = torch.minimum(kl, kl.T).nan_to_num(-math.inf)
+    i, j = divmod(int(torch.argmax(sym)), n)
+    chosen = [i, j]
+    while len(chosen) < count:
+        rest = [c for c in range(n) if c not in chosen]
+        subsets = torch.tensor([sorted([*chosen, c]) for c in rest])
+        ratios = _subset_ratios(kl, floor, subsets)
+        chosen = subsets[int(torch.argmax(ratios))].tolist()
+    chosen = sorted(chosen)
+    return chosen, float(_subset_ratios(kl, floor, torch.tensor([chosen]))[0])

@@ -16,6 +16,8 @@ demos:
   horizon: 1000
   seed: 2000
   deterministic: false   # record the skills' mean actions (true) or sampled ones (false)
+  select: null          # keep only this many skills, the most separable (select_distinct)
+  select_seed: 3000     # ... chosen on rollouts of this seed, then recorded on demos.seed
   out: null
 diayn:
   n_skills: 10
