@@ -6,9 +6,7 @@ a demonstration of the mixture ``(0.2, 0.5, 0.3)`` (R = 3 trajectories of T step
 (a) mixture-search env-steps/s *including* the mixture-policy forwards and the KL estimates,
     for several ``num_envs``, against raw single-env gymnasium steps/s with random actions
     (``gym.make("flair_envs/InvertedPendulumRef-v0")``) measured in the same run (goal ≥ 0.5×);
-(b) the share of the search's wall time spent in KL estimation (goal < 10 %), with the round's
-    KL estimates on one thread and on ``--kl-workers`` threads (default: the search's default,
-    one per free CPU; the rollout leaves the other cores idle while the estimator runs);
+(b) the share of the search's wall time spent in KL estimation (goal < 10 %);
 (c) best-KL-so-far against episodes for ``strategy="reference"`` (budget B) and the better
     searches ``"gp"`` and ``"cem"`` (budget B/4), median and quartiles over seeds ->
     ``docs/figures/mixture_episodes_to_kl.png``, plus the episodes each better search needs to
@@ -108,9 +106,7 @@ class TimedKL:
             setattr(divergence, name, fn)
 
 
-def throughput(
-    bank, demo, horizon: int, num_envs: int, rounds: int, kl_workers: int
-) -> dict[str, float]:
+def throughput(bank, demo, horizon: int, num_envs: int, rounds: int) -> dict[str, float]:
     """One reference search of ``rounds`` full rounds; steps/s and the time split."""
     rollout = TimedRollout(ENV, bank, horizon=horizon)
     rollout(torch.full((num_envs, len(bank)), 1 / len(bank)), seed=0)  # build the env, warm up
@@ -127,7 +123,6 @@ def throughput(
             num_envs=num_envs,
             rollout=rollout,
             progress=False,
-            kl_workers=kl_workers,
         )
         wall = time.perf_counter() - start
     finally:
@@ -292,16 +287,8 @@ def main() -> None:
     parser.add_argument("--budget", type=int, default=None, help="reference episodes in (c)")
     parser.add_argument("--num-envs", type=int, nargs="*", default=None)
     parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument(
-        "--kl-workers",
-        type=int,
-        nargs="*",
-        default=None,
-        help="KL threads to compare (default: 1 and the search's default)",
-    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    workers = args.kl_workers or sorted({1, divergence.default_workers()})
     horizon = args.horizon or (200 if args.quick else 1000)
     seeds = args.seeds or (2 if args.quick else 10)
     budget = args.budget or (120 if args.quick else 300)
@@ -315,17 +302,15 @@ def main() -> None:
     if not args.no_throughput:
         raw = raw_rate(5000 if args.quick else 20000, 1 if args.quick else 3)
         print(f"\n(a)+(b) reference search, mix_repeats=3, {rounds} round(s) per row")
-        head = f"{'num_envs':>8s} {'KL thr':>6s} {'steps/s':>10s} {'vs raw':>8s} {'KL share':>9s}"
-        print(f"{head} {'rollout':>8s}")
-        print(f"{'raw 1':>8s} {'':>6s} {raw:10.0f} {'1.00x':>8s}")
+        print(f"{'num_envs':>8s} {'steps/s':>10s} {'vs raw':>8s} {'KL share':>9s} {'rollout':>8s}")
+        print(f"{'raw 1':>8s} {raw:10.0f} {'1.00x':>8s}")
         for n in sizes:
-            for w in workers:
-                t = throughput(bank, demo, horizon, n, rounds, w)
-                print(
-                    f"{n:8d} {w:6d} {t['steps_per_s']:10.0f} {t['steps_per_s'] / raw:7.2f}x "
-                    f"{100 * t['kl']:8.1f}% {100 * t['rollout']:7.1f}%",
-                    flush=True,
-                )
+            t = throughput(bank, demo, horizon, n, rounds)
+            print(
+                f"{n:8d} {t['steps_per_s']:10.0f} {t['steps_per_s'] / raw:7.2f}x "
+                f"{100 * t['kl']:8.1f}% {100 * t['rollout']:7.1f}%",
+                flush=True,
+            )
         print("# goals: steps/s >= 0.5x raw; KL share < 10%")
 
     if not args.no_curves:

@@ -11,12 +11,7 @@ import pytest
 import torch
 
 import torchrl_flair.divergence as divergence
-from torchrl_flair.divergence import (
-    default_workers,
-    kde_kl_divergence,
-    knn_kl_divergence,
-    knn_self_distances,
-)
+from torchrl_flair.divergence import kde_kl_divergence, knn_kl_divergence, knn_self_distances
 
 spatial = pytest.importorskip("scipy.spatial")
 stats = pytest.importorskip("scipy.stats")
@@ -246,13 +241,6 @@ BAD_KNN = [
     (dict(jitter=math.nan), "jitter must be"),
     (dict(generator=0), "generator must be"),
     (dict(dtype=torch.float16), "dtype must be"),
-    (dict(workers=0), "workers must be an int >= 1"),
-    (dict(workers=2.0), "workers must be an int"),
-    (
-        dict(workers=2, q=samples(3, 20, 2, seed=1).index_fill(1, torch.tensor([4]), math.nan)),
-        "q contains NaN",
-    ),
-    (dict(workers=2, jitter=-1.0, q=samples(3, 20, 2, seed=1)), "jitter must be"),
     (dict(p=torch.zeros(20, 2, dtype=torch.complex64)), "p must be a real tensor"),
 ]
 
@@ -386,33 +374,6 @@ def test_windowed_search_is_used_by_default_at_large_sizes(monkeypatch):
     got = knn_kl_divergence(p, q)
     assert calls == [torch.Size([2, 3000, 4])]
     assert torch.equal(got, _brute(p, q, monkeypatch))
-
-
-@pytest.mark.parametrize("workers", [2, 3, 7])
-def test_worker_threads_give_identical_results(workers):
-    """``workers`` cuts the batch across threads; every estimate is bitwise the one-thread one
-    (shared p, own p, broadcast batch dims, float64, jitter, precomputed rho, batch of 1)."""
-    p = samples(5, 300, 3, seed=50)
-    q = samples(5, 250, 3, shift=0.3, seed=51)
-
-    def same(*args, **kw):
-        one = knn_kl_divergence(*args, **kw)
-        many = knn_kl_divergence(*args, workers=workers, **kw)
-        assert many.dtype == one.dtype and many.shape == one.shape
-        assert torch.equal(many, one)
-
-    same(p[0], q)  # one demonstration against many rollouts
-    same(p, q)  # own p per candidate
-    same(p[:2, None], q[None, :3])  # [2, 3] broadcast batch
-    same(p.double(), q)
-    same(p[0], q[0])  # nothing to share
-    same(p[0], q, self_distances=knn_self_distances(p[0]))
-    for dtype in (None, torch.float64):
-        ga, gb = torch.Generator().manual_seed(4), torch.Generator().manual_seed(4)
-        one = knn_kl_divergence(p, q, jitter=1e-3, generator=ga, dtype=dtype)
-        many = knn_kl_divergence(p, q, jitter=1e-3, generator=gb, dtype=dtype, workers=workers)
-        assert torch.equal(many, one)
-    assert default_workers() >= 1
 
 
 @pytest.mark.parametrize("metric", ["chebyshev", "euclidean"])

@@ -261,7 +261,7 @@ class TestSearchLogic:
         # rounds of 3 candidates × 3 repeats, then a short last round of 2 candidates
         assert [c[0] for c in fake.calls] == [(9, 3)] * 3 + [(6, 3)]
         assert [c[1] for c in calls] == [(3, 120, 2)] * 3 + [(2, 120, 2)]
-        assert all(set(c[2]) == {"k", "metric", "self_distances", "workers"} for c in calls)
+        assert all(set(c[2]) == {"k", "metric", "self_distances"} for c in calls)
         assert all(c[2]["k"] == 3 and c[2]["metric"] == "chebyshev" for c in calls)
         # the demonstration's within-sample distances: computed once per search, not per round
         assert self_calls == [((150, 2), {"k": 3, "metric": "chebyshev"})]
@@ -391,8 +391,6 @@ class TestBadInput:
             ({"mix_repeats": 0}, "mix_repeats"),
             ({"num_envs": 10}, "multiple of mix_repeats"),
             ({"k": 0}, "k must be"),
-            ({"kl_workers": 0}, "kl_workers"),
-            ({"kl_workers": 1.5}, "kl_workers"),
             ({"strategy": "grid"}, "unknown mixture search strategy"),
         ],
     )
@@ -459,9 +457,6 @@ class TestOnInvertedPendulum:
         b = optimize_mixture(demo3, bank3, ENV, seed=0, **kw)
         c = optimize_mixture(demo3, bank3, ENV, seed=1, **kw)
         assert a == b
-        # the KL threads change nothing: one thread and three give the same history
-        assert optimize_mixture(demo3, bank3, ENV, seed=0, kl_workers=1, **kw) == a
-        assert optimize_mixture(demo3, bank3, ENV, seed=0, kl_workers=3, **kw) == a
         assert [x.kl for x in a.history] != [x.kl for x in c.history]
         # the one-hots are tried first, so they share weights, but not rollouts
         assert [x.weights for x in a.history[:3]] == [x.weights for x in c.history[:3]]

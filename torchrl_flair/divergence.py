@@ -48,10 +48,7 @@ n = m = 1500 (where it is not used).
 
 from __future__ import annotations
 
-import functools
 import math
-import os
-from concurrent.futures import ThreadPoolExecutor
 
 import torch
 from torch import Tensor
@@ -74,7 +71,7 @@ from torchrl_flair._samples import (
 )
 from torchrl_flair.kde import kde_kl_divergence
 
-__all__ = ["default_workers", "kde_kl_divergence", "knn_kl_divergence", "knn_self_distances"]
+__all__ = ["kde_kl_divergence", "knn_kl_divergence", "knn_self_distances"]
 
 
 # 1-D windows for the p-to-q distances (see the module docstring). Where they are used was
@@ -357,7 +354,6 @@ def knn_kl_divergence(
     generator: torch.Generator | None = None,
     dtype: torch.dtype | None = None,
     self_distances: Tensor | None = None,
-    workers: int = 1,
 ) -> Tensor:
     r"""k-nearest-neighbour estimate of KL(p‖q) from samples, exactly as the FLAIR authors did.
 
@@ -400,9 +396,6 @@ def knn_kl_divergence(
     Threads: run it with one torch thread (``torch.set_num_threads(1)``, as the tests do). It
     issues many cache-sized ops; with more intra-op threads on a busy machine every op waits
     for a descheduled thread (measured 4-50x slower with 2 threads on the shared 2-core box).
-    To use more cores, pass ``workers``: the batch is cut into ``workers`` contiguous parts,
-    each estimated in its own Python thread (torch releases the GIL inside its ops), with no
-    synchronisation until the end; the estimates are bitwise the same for any ``workers``.
 
     Args:
         p: samples of the first distribution, ``[..., n, d]`` (e.g. demonstration states).
@@ -428,9 +421,6 @@ def knn_kl_divergence(
             within-``p`` search is then skipped and the estimate is bitwise the same (for the
             same ``k``, ``metric`` and ``dtype``; other values give other estimates, they are
             not checked). Not with ``jitter``.
-        workers: threads sharing a batched call (default ``1``: the calling thread only);
-            :func:`default_workers` gives one per free CPU. More than the batch size are not
-            used.
 
     Returns:
         The estimates, shape ``[...]`` (the broadcast batch shape).
@@ -438,9 +428,9 @@ def knn_kl_divergence(
     Raises:
         ValueError: on tensors that are not ``[..., points, d]``, mismatched ``d``, batch dims
             that do not broadcast, NaN/inf values, ``n <= k`` or ``m < k``, an unknown
-            ``metric``, a bad ``k``/``chunk_size``/``jitter``/``dtype``/``workers``, or
-            ``self_distances`` that are not a float tensor of shape ``p.shape[:-1]`` with
-            finite values ``>= 0`` (or come with ``jitter > 0``).
+            ``metric``, a bad ``k``/``chunk_size``/``jitter``/``dtype``, or ``self_distances``
+            that are not a float tensor of shape ``p.shape[:-1]`` with finite values ``>= 0``
+            (or come with ``jitter > 0``).
 
     Examples:
         >>> import torch
@@ -453,31 +443,7 @@ def knn_kl_divergence(
         >>> candidates = torch.randn(8, 1500, 2, generator=g)  # one demo vs 8 rollout sets
         >>> knn_kl_divergence(p, candidates).shape
         torch.Size([8])
-        >>> torch.equal(knn_kl_divergence(p, candidates, workers=2),
-        ...             knn_kl_divergence(p, candidates))
-        True
     """
-    fn = "knn_kl_divergence"
-    workers = _check_count(fn, "workers", workers, 1)
-    if workers > 1:
-        return _knn_kl_threaded(
-            p, q, k, metric, chunk_size, jitter, generator, dtype, self_distances, workers
-        )
-    return _knn_kl(p, q, k, metric, chunk_size, jitter, generator, dtype, self_distances)
-
-
-def _knn_kl(
-    p: Tensor,
-    q: Tensor,
-    k: int,
-    metric: Metric,
-    chunk_size: int | None,
-    jitter: float,
-    generator: torch.Generator | None,
-    dtype: torch.dtype | None,
-    self_distances: Tensor | None,
-) -> Tensor:
-    """:func:`knn_kl_divergence` in the calling thread."""
     fn = "knn_kl_divergence"
     k, chunk_size = _check_knn_args(fn, k, metric, chunk_size)
     if isinstance(jitter, bool) or not isinstance(jitter, int | float):
@@ -530,79 +496,3 @@ def _knn_kl(
     log_nu = nu2.sqrt_().clamp_min_(clip[pair_p]).double().log_().mean(-1)
     kl = math.log(m) - math.log(n - 1) + d * (log_nu[inverse] - log_rho[p_of])
     return kl.view(batch).to(device=device, dtype=out_dtype)
-
-
-def default_workers() -> int:
-    """Threads for a batched :func:`knn_kl_divergence` call that keep every free CPU busy: the
-    CPUs this process may run on divided by torch's intra-op threads (2 on a 2-core machine
-    with ``torch.set_num_threads(1)``).
-
-    Examples:
-        >>> from torchrl_flair.divergence import default_workers
-        >>> default_workers() >= 1
-        True
-    """
-    try:
-        cpus = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not on Linux
-        cpus = os.cpu_count() or 1
-    return max(1, cpus // max(1, torch.get_num_threads()))
-
-
-@functools.lru_cache(maxsize=4)
-def _pool(workers: int) -> ThreadPoolExecutor:
-    return ThreadPoolExecutor(max_workers=workers, thread_name_prefix="knn_kl")
-
-
-def _knn_kl_threaded(
-    p: Tensor,
-    q: Tensor,
-    k: int,
-    metric: Metric,
-    chunk_size: int | None,
-    jitter: float,
-    generator: torch.Generator | None,
-    dtype: torch.dtype | None,
-    self_distances: Tensor | None,
-    workers: int,
-) -> Tensor:
-    """Cuts the broadcast batch into ``workers`` contiguous parts, one thread each."""
-    fn = "knn_kl_divergence"
-    k, chunk_size = _check_knn_args(fn, k, metric, chunk_size)
-    pc, _, batch, _ = _check_samples(p, q, dtype, fn)  # all input checks on the whole batch
-    count = math.prod(batch)
-    if count < 2:
-        return _knn_kl(p, q, k, metric, chunk_size, jitter, generator, dtype, self_distances)
-    if self_distances is not None:
-        _check_self_distances(fn, self_distances, p)
-    if isinstance(jitter, bool) or not isinstance(jitter, int | float):
-        raise ValueError(f"{fn}: jitter must be a float >= 0, got {jitter!r}")
-    if not (math.isfinite(jitter) and jitter >= 0):
-        raise ValueError(f"{fn}: jitter must be a finite float >= 0, got {jitter!r}")
-    if jitter > 0:
-        if self_distances is not None:
-            raise ValueError(
-                f"{fn}: self_distances cannot be combined with jitter > 0 (the jittered p has "
-                "other within-sample distances)"
-            )
-        if generator is not None and not isinstance(generator, torch.Generator):
-            raise ValueError(f"{fn}: generator must be a torch.Generator, got {type(generator)}")
-        # the single-thread call's one draw (same shape, dtype, generator), then no more noise;
-        # the jittered p keeps p's float dtype so the output dtype is unchanged
-        noise = torch.rand(pc.shape, generator=generator, dtype=pc.dtype, device=pc.device)
-        keep = torch.promote_types(pc.dtype, p.dtype) if p.is_floating_point() else pc.dtype
-        p = (pc + jitter * noise).to(keep)
-    n, m, d = p.shape[-2], q.shape[-2], p.shape[-1]
-    # views where the inputs are broadcast (a shared demonstration stays one sample per part)
-    pb = p.expand(*batch, n, d).reshape(count, n, d)
-    qb = q.expand(*batch, m, d).reshape(count, m, d)
-    rb = None if self_distances is None else self_distances.expand(*batch, n).reshape(count, n)
-    parts = [r for r in torch.arange(count).tensor_split(min(workers, count)) if len(r)]
-
-    def run(rows: Tensor) -> Tensor:
-        a, b = int(rows[0]), int(rows[-1]) + 1
-        rho = None if rb is None else rb[a:b]
-        return _knn_kl(pb[a:b], qb[a:b], k, metric, chunk_size, 0.0, None, dtype, rho)
-
-    out = list(_pool(workers).map(run, parts))
-    return torch.cat(out).view(batch)

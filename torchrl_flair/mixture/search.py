@@ -182,11 +182,10 @@ def _check_positive_int(name: str, value: Any, minimum: int = 1) -> int:
     return int(value)
 
 
-def _default_kl(k: int, workers: int = 1) -> Callable[[Tensor, Tensor], Tensor]:
-    """The search's estimator: k-NN KL, Chebyshev, the round's candidates shared by ``workers``
-    threads. ``p`` (the demonstration) is the same every round, so its within-sample k-th
-    neighbour distances are computed on the first call and passed as ``self_distances`` from
-    then on (the estimates are bitwise the same)."""
+def _default_kl(k: int) -> Callable[[Tensor, Tensor], Tensor]:
+    """The search's estimator: k-NN KL, Chebyshev. ``p`` (the demonstration) is the same every
+    round, so its within-sample k-th neighbour distances are computed on the first call and
+    passed as ``self_distances`` from then on (the estimates are bitwise the same)."""
     from torchrl_flair.divergence import knn_kl_divergence, knn_self_distances
 
     cache: dict[str, Tensor] = {}
@@ -196,7 +195,7 @@ def _default_kl(k: int, workers: int = 1) -> Callable[[Tensor, Tensor], Tensor]:
         if rho is None or cache["p"] is not p:
             rho = cache["rho"] = knn_self_distances(p, k=k, metric="chebyshev")
             cache["p"] = p
-        return knn_kl_divergence(p, q, k=k, metric="chebyshev", self_distances=rho, workers=workers)
+        return knn_kl_divergence(p, q, k=k, metric="chebyshev", self_distances=rho)
 
     return kl
 
@@ -220,7 +219,6 @@ def optimize_mixture(
     callback: Callable[[MixtureResult], None] | None = None,
     progress: bool = True,
     device: str | torch.device = "cpu",
-    kl_workers: int | None = None,
 ) -> MixtureResult:
     """Searches mixture weights of ``bank`` whose rollouts best match ``demonstration``.
 
@@ -278,20 +276,16 @@ def optimize_mixture(
             ``result.save(path)``; an exception it raises ends the search.
         progress: show a tqdm bar with the best KL so far. Default ``True``.
         device: where the default rollout runs. Default ``"cpu"``.
-        kl_workers: threads that share each round's KL estimates (the rollout leaves the other
-            cores idle while they run; the estimates are bitwise the same for any value).
-            Default: :func:`~torchrl_flair.divergence.default_workers` (the free CPUs: 2 on a
-            2-core machine with one torch thread).
 
     Returns:
         A :class:`~torchrl_flair.mixture.MixtureResult` (best weights, KL, episodes, env steps,
         ``stopped_early`` and the full history).
 
     Raises:
-        ValueError: ``epsilon`` not positive and finite; ``mix_repeats``, ``num_envs``, ``k`` or
-            ``kl_workers`` out of range; ``max_episodes < M × mix_repeats``; an empty bank;
-            demonstration states that are non-finite, too few or of another dimension than the
-            env's observations; an unknown strategy; a ``history`` from a different search.
+        ValueError: ``epsilon`` not positive and finite; ``mix_repeats``, ``num_envs`` or ``k``
+            out of range; ``max_episodes < M × mix_repeats``; an empty bank; demonstration
+            states that are non-finite, too few or of another dimension than the env's
+            observations; an unknown strategy; a ``history`` from a different search.
         TypeError: a bank that is not a :class:`~torchrl_flair.modules.PolicyBank`, or a
             demonstration of an unsupported type.
 
@@ -324,11 +318,6 @@ def optimize_mixture(
     mix_repeats = _check_positive_int("mix_repeats", mix_repeats)
     num_envs = _check_positive_int("num_envs", num_envs)
     k = _check_positive_int("k", k)
-    if kl_workers is None:
-        from torchrl_flair.divergence import default_workers
-
-        kl_workers = default_workers()
-    kl_workers = _check_positive_int("kl_workers", kl_workers)
     max_episodes = _check_positive_int("max_episodes", max_episodes)
     if num_envs % mix_repeats:
         raise ValueError(
@@ -376,7 +365,7 @@ def optimize_mixture(
         "demo_states": int(states.shape[0]),
     }
     result = _resume(history, config)
-    kl_fn = _default_kl(k, kl_workers)
+    kl_fn = _default_kl(k)
     p = states.to(device=torch.device(device), dtype=torch.float32)
     per_round = num_envs // mix_repeats
     bar = tqdm(
