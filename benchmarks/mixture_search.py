@@ -6,7 +6,8 @@ a demonstration of the mixture ``(0.2, 0.5, 0.3)`` (R = 3 trajectories of T step
 (a) mixture-search env-steps/s *including* the mixture-policy forwards and the KL estimates,
     for several ``num_envs``, against raw single-env gymnasium steps/s with random actions
     (``gym.make("flair_envs/InvertedPendulumRef-v0")``) measured in the same run (goal ≥ 0.5×);
-(b) the share of the search's wall time spent in KL estimation (goal < 10 %);
+(b) the share of the search's wall time spent in KL estimation (goal < 10 %), in this process
+    alone (``kl_processes=0``) and shared with ``--kl-processes`` worker processes;
 (c) best-KL-so-far against episodes for ``strategy="reference"`` (budget B) and the better
     searches ``"gp"`` and ``"cem"`` (budget B/4), median and quartiles over seeds ->
     ``docs/figures/mixture_episodes_to_kl.png``, plus the episodes each better search needs to
@@ -37,7 +38,7 @@ from torchrl.envs import TransformedEnv
 
 import torchrl_flair.divergence as divergence
 from torchrl_flair.envs import make_env
-from torchrl_flair.mixture import BatchedMixtureRollout, optimize_mixture
+from torchrl_flair.mixture import BatchedMixtureRollout, KLProcessPool, optimize_mixture
 from torchrl_flair.modules import MixturePolicy, MixtureWeightsPrimer, PolicyBank
 
 ENV = "InvertedPendulum"
@@ -78,35 +79,45 @@ class TimedRollout(BatchedMixtureRollout):
 
 
 class TimedKL:
-    """Wraps the estimator functions the search calls (``divergence.knn_kl_divergence`` every
-    round, ``divergence.knn_self_distances`` once per search) with one timer."""
+    """Wraps the estimator entry points the search calls (``divergence.knn_kl_divergence``
+    every round, ``divergence.knn_self_distances`` once per search, ``KLProcessPool.__call__``
+    every round with worker processes) with one timer; nested calls count once."""
 
     NAMES = ("knn_kl_divergence", "knn_self_distances")
 
     def __init__(self) -> None:
         self.inner = {name: getattr(divergence, name) for name in self.NAMES}
+        self.pool_call = KLProcessPool.__call__
         self.seconds = 0.0
+        self.depth = 0
 
-    def wrap(self, name):
+    def wrap(self, fn):
         def timed(*args, **kwargs):
+            self.depth += 1
             start = time.perf_counter()
             try:
-                return self.inner[name](*args, **kwargs)
+                return fn(*args, **kwargs)
             finally:
-                self.seconds += time.perf_counter() - start
+                self.depth -= 1
+                if self.depth == 0:
+                    self.seconds += time.perf_counter() - start
 
         return timed
 
     def install(self) -> None:
         for name in self.NAMES:
-            setattr(divergence, name, self.wrap(name))
+            setattr(divergence, name, self.wrap(self.inner[name]))
+        KLProcessPool.__call__ = self.wrap(self.pool_call)
 
     def uninstall(self) -> None:
         for name, fn in self.inner.items():
             setattr(divergence, name, fn)
+        KLProcessPool.__call__ = self.pool_call
 
 
-def throughput(bank, demo, horizon: int, num_envs: int, rounds: int) -> dict[str, float]:
+def throughput(
+    bank, demo, horizon: int, num_envs: int, rounds: int, kl_processes: int = 0
+) -> dict[str, float]:
     """One reference search of ``rounds`` full rounds; steps/s and the time split."""
     rollout = TimedRollout(ENV, bank, horizon=horizon)
     rollout(torch.full((num_envs, len(bank)), 1 / len(bank)), seed=0)  # build the env, warm up
@@ -123,6 +134,7 @@ def throughput(bank, demo, horizon: int, num_envs: int, rounds: int) -> dict[str
             num_envs=num_envs,
             rollout=rollout,
             progress=False,
+            kl_processes=kl_processes,
         )
         wall = time.perf_counter() - start
     finally:
@@ -287,6 +299,13 @@ def main() -> None:
     parser.add_argument("--budget", type=int, default=None, help="reference episodes in (c)")
     parser.add_argument("--num-envs", type=int, nargs="*", default=None)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument(
+        "--kl-processes",
+        type=int,
+        nargs="*",
+        default=[0, 1],
+        help="kl_processes values to compare (default: 0 1)",
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     horizon = args.horizon or (200 if args.quick else 1000)
@@ -302,15 +321,17 @@ def main() -> None:
     if not args.no_throughput:
         raw = raw_rate(5000 if args.quick else 20000, 1 if args.quick else 3)
         print(f"\n(a)+(b) reference search, mix_repeats=3, {rounds} round(s) per row")
-        print(f"{'num_envs':>8s} {'steps/s':>10s} {'vs raw':>8s} {'KL share':>9s} {'rollout':>8s}")
-        print(f"{'raw 1':>8s} {raw:10.0f} {'1.00x':>8s}")
+        head = f"{'num_envs':>8s} {'KL proc':>7s} {'steps/s':>10s} {'vs raw':>8s}"
+        print(f"{head} {'KL share':>9s} {'rollout':>8s}")
+        print(f"{'raw 1':>8s} {'':>7s} {raw:10.0f} {'1.00x':>8s}")
         for n in sizes:
-            t = throughput(bank, demo, horizon, n, rounds)
-            print(
-                f"{n:8d} {t['steps_per_s']:10.0f} {t['steps_per_s'] / raw:7.2f}x "
-                f"{100 * t['kl']:8.1f}% {100 * t['rollout']:7.1f}%",
-                flush=True,
-            )
+            for procs in args.kl_processes:
+                t = throughput(bank, demo, horizon, n, rounds, procs)
+                print(
+                    f"{n:8d} {procs:7d} {t['steps_per_s']:10.0f} {t['steps_per_s'] / raw:7.2f}x "
+                    f"{100 * t['kl']:8.1f}% {100 * t['rollout']:7.1f}%",
+                    flush=True,
+                )
         print("# goals: steps/s >= 0.5x raw; KL share < 10%")
 
     if not args.no_curves:

@@ -391,6 +391,8 @@ class TestBadInput:
             ({"mix_repeats": 0}, "mix_repeats"),
             ({"num_envs": 10}, "multiple of mix_repeats"),
             ({"k": 0}, "k must be"),
+            ({"kl_processes": -1}, "kl_processes"),
+            ({"kl_processes": 1.0}, "kl_processes"),
             ({"strategy": "grid"}, "unknown mixture search strategy"),
         ],
     )
@@ -457,6 +459,8 @@ class TestOnInvertedPendulum:
         b = optimize_mixture(demo3, bank3, ENV, seed=0, **kw)
         c = optimize_mixture(demo3, bank3, ENV, seed=1, **kw)
         assert a == b
+        # a KL worker process changes nothing, bit for bit
+        assert optimize_mixture(demo3, bank3, ENV, seed=0, kl_processes=1, **kw) == a
         assert [x.kl for x in a.history] != [x.kl for x in c.history]
         # the one-hots are tried first, so they share weights, but not rollouts
         assert [x.weights for x in a.history[:3]] == [x.weights for x in c.history[:3]]

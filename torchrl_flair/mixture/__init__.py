@@ -4,9 +4,11 @@
 rollouts are closest (k-NN KL) to the demonstration; :class:`MixtureResult` is its outcome and
 checkpoint; strategies (:class:`ReferenceStrategy`, :class:`GaussianProcessStrategy`,
 :class:`DirichletCEMStrategy`) pick the candidates; :class:`BatchedMixtureRollout` is the
-default, replaceable rollout factory.
+default, replaceable rollout factory; :class:`KLProcessPool` shares a round's KL estimates with
+worker processes.
 """
 
+from torchrl_flair.mixture.kl_pool import KLProcessPool
 from torchrl_flair.mixture.result import RESULT_FORMAT, MixtureCandidate, MixtureResult
 from torchrl_flair.mixture.search import BatchedMixtureRollout, MixtureRollout, optimize_mixture
 from torchrl_flair.mixture.strategies import (
@@ -25,6 +27,7 @@ __all__ = [
     "BatchedMixtureRollout",
     "DirichletCEMStrategy",
     "GaussianProcessStrategy",
+    "KLProcessPool",
     "MixtureCandidate",
     "MixtureResult",
     "MixtureRollout",

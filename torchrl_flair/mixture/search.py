@@ -23,6 +23,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tqdm.auto import tqdm
 
 from torchrl_flair.envs import env_info, make_env
+from torchrl_flair.mixture.kl_pool import KLProcessPool
 from torchrl_flair.mixture.result import MixtureResult
 from torchrl_flair.mixture.strategies import SearchStrategy, make_strategy, round_generator
 from torchrl_flair.modules.mixture_policy import (
@@ -182,6 +183,22 @@ def _check_positive_int(name: str, value: Any, minimum: int = 1) -> int:
     return int(value)
 
 
+def _auto_kl_processes(candidates: int, states: int) -> int:
+    """``optimize_mixture``'s default ``kl_processes`` (see its docstring)."""
+    import multiprocessing
+    import os
+
+    if candidates < 2 or states < 1000:
+        return 0
+    if "fork" not in multiprocessing.get_all_start_methods():
+        return 0
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cpus = os.cpu_count() or 1
+    return 1 if cpus >= 2 else 0
+
+
 def _default_kl(k: int) -> Callable[[Tensor, Tensor], Tensor]:
     """The search's estimator: k-NN KL, Chebyshev. ``p`` (the demonstration) is the same every
     round, so its within-sample k-th neighbour distances are computed on the first call and
@@ -219,6 +236,7 @@ def optimize_mixture(
     callback: Callable[[MixtureResult], None] | None = None,
     progress: bool = True,
     device: str | torch.device = "cpu",
+    kl_processes: int | None = None,
 ) -> MixtureResult:
     """Searches mixture weights of ``bank`` whose rollouts best match ``demonstration``.
 
@@ -276,16 +294,24 @@ def optimize_mixture(
             ``result.save(path)``; an exception it raises ends the search.
         progress: show a tqdm bar with the best KL so far. Default ``True``.
         device: where the default rollout runs. Default ``"cpu"``.
+        kl_processes: worker processes (forked once per search, :class:`KLProcessPool`) that
+            share each round's KL estimates with this process; the rollout leaves the other
+            cores idle while the estimator runs. ``1`` on a 2-core machine cuts the KL time
+            to ~0.55× (``docs/concepts/mixture_search.md``). The estimates are bitwise the
+            same for any value. Default ``None``: one worker when ``fork`` is available, this
+            process may use at least 2 CPUs, and a round scores ``>= 2`` candidates of
+            ``mix_repeats × T >= 1000`` states each (smaller searches are not worth a fork);
+            else ``0``.
 
     Returns:
         A :class:`~torchrl_flair.mixture.MixtureResult` (best weights, KL, episodes, env steps,
         ``stopped_early`` and the full history).
 
     Raises:
-        ValueError: ``epsilon`` not positive and finite; ``mix_repeats``, ``num_envs`` or ``k``
-            out of range; ``max_episodes < M × mix_repeats``; an empty bank; demonstration
-            states that are non-finite, too few or of another dimension than the env's
-            observations; an unknown strategy; a ``history`` from a different search.
+        ValueError: ``epsilon`` not positive and finite; ``mix_repeats``, ``num_envs``, ``k``
+            or ``kl_processes`` out of range; ``max_episodes < M × mix_repeats``; an empty bank;
+            demonstration states that are non-finite, too few or of another dimension than the
+            env's observations; an unknown strategy; a ``history`` from a different search.
         TypeError: a bank that is not a :class:`~torchrl_flair.modules.PolicyBank`, or a
             demonstration of an unsupported type.
 
@@ -318,6 +344,8 @@ def optimize_mixture(
     mix_repeats = _check_positive_int("mix_repeats", mix_repeats)
     num_envs = _check_positive_int("num_envs", num_envs)
     k = _check_positive_int("k", k)
+    if kl_processes is not None:
+        kl_processes = _check_positive_int("kl_processes", kl_processes, minimum=0)
     max_episodes = _check_positive_int("max_episodes", max_episodes)
     if num_envs % mix_repeats:
         raise ValueError(
@@ -368,6 +396,22 @@ def optimize_mixture(
     kl_fn = _default_kl(k)
     p = states.to(device=torch.device(device), dtype=torch.float32)
     per_round = num_envs // mix_repeats
+    if kl_processes is None:
+        kl_processes = _auto_kl_processes(per_round, mix_repeats * steps)
+    pool = None
+    if kl_processes and per_round >= 2 and m > 1:
+        from torchrl_flair.divergence import knn_self_distances
+
+        pool = KLProcessPool(
+            p.cpu(),
+            k=k,
+            processes=kl_processes,
+            self_distances=knn_self_distances(p.cpu(), k=k, metric="chebyshev"),
+        )
+
+        def kl_fn(p: Tensor, q: Tensor) -> Tensor:
+            return pool(q.cpu()).to(p.device)
+
     bar = tqdm(
         total=max_episodes,
         initial=min(result.episodes, max_episodes),
@@ -416,6 +460,8 @@ def optimize_mixture(
                 callback(result)
     finally:
         bar.close()
+        if pool is not None:
+            pool.close()
     return result
 
 
