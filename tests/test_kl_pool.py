@@ -88,3 +88,35 @@ def test_search_default_uses_a_worker_only_where_it_pays(monkeypatch):
     assert _auto_kl_processes(1, 3000) == 0  # nothing to share
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0})
     assert _auto_kl_processes(10, 3000) == 0  # one CPU
+
+
+def test_no_worker_inside_a_daemonic_process(monkeypatch):
+    import multiprocessing
+
+    from torchrl_flair.mixture.search import _auto_kl_processes
+
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1})
+    monkeypatch.setattr(multiprocessing.current_process(), "daemon", True, raising=False)
+    assert _auto_kl_processes(10, 3000) == 0
+
+
+def test_search_falls_back_when_no_worker_can_start(monkeypatch):
+    from flair_envs.experts import inverted_pendulum_styles
+
+    import torchrl_flair.mixture.search as search
+    from torchrl_flair.mixture import optimize_mixture
+    from torchrl_flair.modules import PolicyBank
+
+    def refuse(*args, **kwargs):
+        raise OSError("Resource temporarily unavailable")
+
+    monkeypatch.setattr(search, "KLProcessPool", refuse)
+    monkeypatch.setattr(search, "_auto_kl_processes", lambda candidates, states: 1)
+    bank = PolicyBank(inverted_pendulum_styles(2))
+    demo = _samples(150, 4, seed=8)
+    kw = {"epsilon": 1e-9, "max_episodes": 12, "num_envs": 6, "horizon": 30, "progress": False}
+    with pytest.warns(RuntimeWarning, match="could not start a KL worker"):
+        auto = optimize_mixture(demo, bank, "InvertedPendulum", **kw)
+    assert auto == optimize_mixture(demo, bank, "InvertedPendulum", kl_processes=0, **kw)
+    with pytest.raises(OSError, match="Resource temporarily"):
+        optimize_mixture(demo, bank, "InvertedPendulum", kl_processes=1, **kw)

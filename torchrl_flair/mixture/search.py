@@ -11,6 +11,7 @@ k-NN estimator (k = 3, Chebyshev; §2.6) and keeps the best, stopping early once
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable
 from typing import Any, Protocol, runtime_checkable
 
@@ -191,6 +192,8 @@ def _auto_kl_processes(candidates: int, states: int) -> int:
     if candidates < 2 or states < 1000:
         return 0
     if "fork" not in multiprocessing.get_all_start_methods():
+        return 0
+    if multiprocessing.current_process().daemon:  # daemonic processes may not have children
         return 0
     try:
         cpus = len(os.sched_getaffinity(0))
@@ -396,18 +399,27 @@ def optimize_mixture(
     kl_fn = _default_kl(k)
     p = states.to(device=torch.device(device), dtype=torch.float32)
     per_round = num_envs // mix_repeats
-    if kl_processes is None:
+    auto_processes = kl_processes is None
+    if auto_processes:
         kl_processes = _auto_kl_processes(per_round, mix_repeats * steps)
     pool = None
     if kl_processes and per_round >= 2 and m > 1:
         from torchrl_flair.divergence import knn_self_distances
 
-        pool = KLProcessPool(
-            p.cpu(),
-            k=k,
-            processes=kl_processes,
-            self_distances=knn_self_distances(p.cpu(), k=k, metric="chebyshev"),
-        )
+        rho = knn_self_distances(p.cpu(), k=k, metric="chebyshev")
+        try:
+            pool = KLProcessPool(p.cpu(), k=k, processes=kl_processes, self_distances=rho)
+        except OSError as exc:  # e.g. no memory or process slots for a fork
+            if not auto_processes:
+                raise
+            warnings.warn(
+                f"optimize_mixture: could not start a KL worker process ({exc}); the KL "
+                "estimates run in this process",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+
+    if pool is not None:
 
         def kl_fn(p: Tensor, q: Tensor) -> Tensor:
             return pool(q.cpu()).to(p.device)
