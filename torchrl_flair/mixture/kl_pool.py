@@ -137,12 +137,15 @@ class KLProcessPool:
             return here(q)
         parts = q.tensor_split(min(len(self._workers) + 1, q.shape[0]))
         busy = []
-        for (proc, conn), part in zip(self._workers, parts[1:], strict=False):
-            if not proc.is_alive():
-                raise RuntimeError(f"KL worker {proc.pid} died (exit code {proc.exitcode})")
-            conn.send(part.contiguous().clone())
-            busy.append((proc, conn))
         try:
+            for (proc, conn), part in zip(self._workers, parts[1:], strict=False):
+                if not proc.is_alive():
+                    raise RuntimeError(f"KL worker {proc.pid} died (exit code {proc.exitcode})")
+                try:
+                    conn.send(part.contiguous().clone())
+                except OSError as exc:
+                    raise RuntimeError(f"KL worker {proc.pid} died ({exc})") from exc
+                busy.append((proc, conn))
             results = [here(parts[0])]
         finally:  # collect every answer, so no stale one is left in a pipe
             answers = []
