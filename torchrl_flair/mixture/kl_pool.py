@@ -53,9 +53,10 @@ class KLProcessPool:
     are daemons, so they never outlive the parent. With ``processes=0`` nothing is forked and
     every call runs in the calling process.
 
-    Measured on the 2-core box (one torch thread per process): two processes each scoring
-    half of 50 candidates took 1.0–1.1 s where one process took 0.8–1.0 s for all 50 — the
-    round's KL time drops to ~0.55× (``benchmarks/mixture_search.py``).
+    Measured on the 2-core box (one torch thread per process): two processes scoring 50
+    candidates each at the same time took 0.97–1.09 s each, one alone 0.80–1.01 s; in the
+    mixture search (``benchmarks/mixture_search.py``, 30–300 envs) one worker cut the KL time
+    to 0.46–0.73×.
 
     Args:
         p: the fixed sample ``[n, d]`` (e.g. the demonstration's states), finite, ``n > k``.

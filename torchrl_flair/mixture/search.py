@@ -299,12 +299,13 @@ def optimize_mixture(
         device: where the default rollout runs. Default ``"cpu"``.
         kl_processes: worker processes (forked once per search, :class:`KLProcessPool`) that
             share each round's KL estimates with this process; the rollout leaves the other
-            cores idle while the estimator runs. ``1`` on a 2-core machine cuts the KL time
-            to ~0.55× (``docs/concepts/mixture_search.md``). The estimates are bitwise the
-            same for any value. Default ``None``: one worker when ``fork`` is available, this
-            process may use at least 2 CPUs, and a round scores ``>= 2`` candidates of
-            ``mix_repeats × T >= 1000`` states each (smaller searches are not worth a fork);
-            else ``0``.
+            cores idle while the estimator runs. ``1`` on a 2-core machine cut the KL time
+            per search to 0.46–0.73× (``docs/concepts/mixture_search.md``). The estimates
+            are bitwise the same for any value. Default ``None``: one worker when ``fork`` is
+            available, this process may use at least 2 CPUs and is not a daemon, and a round
+            scores ``>= 2`` candidates of ``mix_repeats × T >= 1000`` states each (smaller
+            searches are not worth a fork); else ``0``. If that worker cannot be forked the
+            search warns and runs the estimates in this process.
 
     Returns:
         A :class:`~torchrl_flair.mixture.MixtureResult` (best weights, KL, episodes, env steps,
