@@ -19,13 +19,15 @@ from typing import Any
 import torch
 from torch import Tensor
 
+# imported here, not in the worker: a forked child must not need the import lock, which another
+# thread of the parent may have held at the fork
+from torchrl_flair.divergence import knn_kl_divergence, knn_self_distances
+
 __all__ = ["KLProcessPool"]
 
 
 def _serve(conn: Any, p: Tensor, rho: Tensor, k: int, metric: str) -> None:
     """Worker loop: receive a ``q`` batch, send back ``("ok", kl)`` or ``("error", text)``."""
-    from torchrl_flair.divergence import knn_kl_divergence
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     torch.set_num_threads(1)
     while True:
@@ -92,8 +94,6 @@ class KLProcessPool:
         processes: int = 1,
         self_distances: Tensor | None = None,
     ) -> None:
-        from torchrl_flair.divergence import knn_self_distances
-
         if not isinstance(p, Tensor) or p.dim() != 2:
             raise ValueError(f"p must be a tensor [n, d], got {getattr(p, 'shape', type(p))}")
         if isinstance(processes, bool) or not isinstance(processes, int) or processes < 0:
@@ -127,7 +127,6 @@ class KLProcessPool:
 
     def __call__(self, q: Tensor) -> Tensor:
         """``[C]``: KL(p ‖ q[c]) for every ``c`` of ``q [C, m, d]``."""
-        from torchrl_flair.divergence import knn_kl_divergence
 
         def here(part: Tensor) -> Tensor:
             return knn_kl_divergence(
