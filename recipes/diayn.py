@@ -63,6 +63,14 @@ def run(cfg: DictConfig) -> dict:
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     dcfg = DIAYNConfig.from_dict(OmegaConf.to_container(cfg.diayn, resolve=True))
+    select = cfg.demos.get("select") if cfg.demos.make else None
+    if select is not None and not (
+        isinstance(select, int) and not isinstance(select, bool) and 2 <= select <= dcfg.n_skills
+    ):  # checked before training, not after it
+        raise ValueError(
+            f"demos.select must be null or an int in [2, diayn.n_skills={dcfg.n_skills}], "
+            f"got {select!r}"
+        )
     ckpt = out / "checkpoint.pt"
     kwargs = dict(log_dir=out / "tb", checkpoint_path=ckpt, progress=bool(cfg.progress))
     if cfg.resume and ckpt.exists():
@@ -108,7 +116,6 @@ def run(cfg: DictConfig) -> dict:
             )
 
         skills = list(range(dcfg.n_skills))
-        select = cfg.demos.get("select")
         if select is not None:
             # choose the most separable skills on rollouts of their own seed, then record the
             # set on demos.seed, so the reported separability is measured on fresh rollouts

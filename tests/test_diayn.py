@@ -136,6 +136,10 @@ def test_recipe_smoke(tmp_path):
     mean_demos = DemonstrationSet.load(run / "demos", env="InvertedPendulum")
     assert mean_demos.metadata["actions"] == "mean"
     assert not torch.equal(mean_demos[0]["action"], demos[0]["action"][:2])
+    for bad in (1, 4, "2", True):  # refused before any training
+        cfg.demos.select = bad
+        with pytest.raises(ValueError, match="demos.select must be null or an int"):
+            recipe.run(cfg)
     cfg.demos.select = 2  # keep the 2 most separable of the 3 skills, chosen on other rollouts
     picked = recipe.run(cfg)
     chosen = picked["selection"]["skills"]
