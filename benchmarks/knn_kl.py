@@ -15,6 +15,9 @@ reference). Two cases are timed:
   ``... (rho given)`` rows time one round of the mixture search as it now runs: the
   demonstration's within-sample distances computed beforehand (once per search, outside the
   timing; ``knn_self_distances`` / the demo's cKDTree query), only the ``B`` rollout sets scored.
+  ``KLProcessPool +N proc`` is that round as ``optimize_mixture`` runs it by default on a machine
+  with two or more CPUs: shared with ``--kl-processes`` forked workers (two processes, each one
+  torch thread, against the one-worker cKDTree).
 
 Also timed: a naive torch version (``cdist(p=inf)`` + ``topk`` over the whole matrix, one call)
 and the KDE estimator on the distinct-p shape. Every figure is the median wall time of
@@ -43,6 +46,7 @@ import torch
 from _common import command_line, machine_info
 
 from torchrl_flair.divergence import kde_kl_divergence, knn_kl_divergence, knn_self_distances
+from torchrl_flair.mixture import KLProcessPool
 
 try:
     from scipy.spatial import cKDTree
@@ -169,6 +173,16 @@ def bench_case(d, case, p, p_np, q, q_np, args: argparse.Namespace) -> None:
                 args.repeats,
             )
         )
+        if args.kl_processes:  # the mixture search's default on >= 2 CPUs
+            pool = KLProcessPool(p, processes=args.kl_processes, self_distances=rho)
+            methods.append(
+                (
+                    f"KLProcessPool +{args.kl_processes} proc",
+                    args.threads[0],
+                    lambda: pool(q),
+                    args.repeats,
+                )
+            )
     if p.dim() == 3:
         if not args.no_naive:
             methods.append(("naive cdist+topk", args.threads[0], lambda: naive_torch(p, q), few))
@@ -189,9 +203,11 @@ def bench_case(d, case, p, p_np, q, q_np, args: argparse.Namespace) -> None:
         if p.dim() == 2 and label == "knn_kl_divergence":
             hoisted = results[1][0] / seconds
             print(f"{'':>17}{'  (vs ckdtree hoisted)':<28}{'':>23}{hoisted:>6.2f}x")
-        if label == "knn_kl_divergence (rho given)":
+        if label == "knn_kl_divergence (rho given)" or label.startswith("KLProcessPool"):
             given = results[2][0] / seconds
             print(f"{'':>17}{'  (vs ckdtree (rho given))':<28}{'':>23}{given:>6.2f}x")
+    if p.dim() == 2 and args.kl_processes:
+        pool.close()
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -203,6 +219,12 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch threads")
     ap.add_argument("--repeats", type=int, default=5, help="timed runs per figure (median)")
     ap.add_argument("--no-naive", action="store_true", help="skip the naive cdist+topk version")
+    ap.add_argument(
+        "--kl-processes",
+        type=int,
+        default=1,
+        help="shared p: also time a KLProcessPool with this many workers (0: skip)",
+    )
     args = ap.parse_args(argv)
     if args.quick:
         args.batch, args.n, args.repeats = 4, 400, 1
