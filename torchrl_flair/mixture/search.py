@@ -202,13 +202,16 @@ def _auto_kl_processes(candidates: int, states: int) -> int:
     return 1 if cpus >= 2 else 0
 
 
-def _default_kl(k: int) -> Callable[[Tensor, Tensor], Tensor]:
+def _default_kl(
+    k: int, p: Tensor | None = None, rho: Tensor | None = None
+) -> Callable[[Tensor, Tensor], Tensor]:
     """The search's estimator: k-NN KL, Chebyshev. ``p`` (the demonstration) is the same every
-    round, so its within-sample k-th neighbour distances are computed on the first call and
-    passed as ``self_distances`` from then on (the estimates are bitwise the same)."""
+    round, so its within-sample k-th neighbour distances are computed on the first call (or
+    given as ``rho`` for that ``p``) and passed as ``self_distances`` from then on (the
+    estimates are bitwise the same)."""
     from torchrl_flair.divergence import knn_kl_divergence, knn_self_distances
 
-    cache: dict[str, Tensor] = {}
+    cache: dict[str, Tensor] = {} if rho is None else {"p": p, "rho": rho}
 
     def kl(p: Tensor, q: Tensor) -> Tensor:
         rho = cache.get("rho")
@@ -419,6 +422,7 @@ def optimize_mixture(
                 RuntimeWarning,
                 stacklevel=2,
             )
+            kl_fn = _default_kl(k, p, rho.to(p.device))  # keep the distances just computed
 
     if pool is not None:
 
