@@ -2,16 +2,17 @@
 
 Target (issue 3): the learned policy's rollouts have an estimated KL(demo ‖ policy) within 2× of
 the demo's own held-out KL (trajectory 3 vs trajectories 1–2) and an env return within 10% of
-the demonstrator's, in ≤ 1 M env steps, for 3 seeds. Three demonstrators:
+the demonstrator's, in ≤ 1 M env steps, for 3 seeds. Three demonstrators, every criterion
+asserted for each:
 
 * ``wide-sway`` (a cart sway of ±0.55 about the centre; ~90 % of its return -Σ|angle| is set by
-  the sway itself) and ``right-sway`` (a sway of ±0.25 about a cart offset of +0.35): their
-  return is a property of their states, which is what a state-only AIRL reward can match, so
-  every criterion is asserted;
+  the sway itself);
+* ``right-sway`` (a sway of ±0.25 about a cart offset of +0.35);
 * ``right`` (a still balancer at cart +0.45, the issue's example): ~77 % of its return comes
-  from its action noise (std 0.3), which moves the state-KL by ~0.02 nats against a noise floor
-  of 0.26, so its return criterion is reported and marked ``xfail`` when missed (steps and KL
-  are asserted).
+  from its action noise (std 0.3), which a state-only reward sees only through the states —
+  the IP recipe's behaviour-cloning term (``bc_coeff``) gives the policy the demonstrator's
+  gains and noise directly, and its parameter average (``policy_ema``) keeps the adversarial
+  game's wander out of the kept policy.
 
 The per-seed figures are written to ``runs/airl_learning/<demonstrator>/summary.json`` and
 printed (run with ``-s``).
@@ -29,7 +30,6 @@ SEEDS = (0, 1, 2)
 
 
 DEMONSTRATORS = {"wide-sway": 4, "right-sway": 5, "right": 1}  # name -> expert style index
-NOISE_DOMINATED = {"right"}  # return mostly from action noise: the return check may xfail
 
 
 def run_seed(seed: int, out_root: Path, style: int) -> dict:
@@ -83,7 +83,4 @@ def test_airl_learns_inverted_pendulum(demonstrator):
         assert r["env_steps_total"] <= 1_000_000
         assert r["kl_ratio"] <= 2.0, r
     missed = [r for r in rows if r["return_rel_err"] > 0.10]
-    if missed and demonstrator in NOISE_DOMINATED:
-        errs = [round(r["return_rel_err"], 3) for r in rows]
-        pytest.xfail(f"{demonstrator}: return set by action noise, errors {errs}")
     assert not missed, missed

@@ -190,3 +190,69 @@ def test_keep_best_selects_by_the_configured_figure(demo, select_by):
 def test_select_by_must_be_known():
     with pytest.raises(ValueError, match="select_by must be 'kl' or 'kl_standardized'"):
         AIRLConfig(select_by="return")
+
+
+def test_policy_ema_is_evaluated_returned_and_resumed(demo, tmp_path):
+    cfg = tiny_config(iterations=4, eval_every=2, policy_ema=0.5, keep_best=False)
+    straight_trainer = AIRLTrainer(demo, "InvertedPendulum", cfg, seed=5, progress=False)
+    init = params(straight_trainer.policy).clone()
+    straight = straight_trainer.train()
+    live = params(straight_trainer.policy)
+    # the average lags the live policy: between its start and the live parameters
+    assert straight.policy is straight_trainer.policy_avg
+    avg = params(straight.policy)
+    assert not torch.equal(avg, live) and not torch.equal(avg, init)
+    assert (avg - live).abs().max() < (init - live).abs().max()
+    # exact resume carries the average
+    ckpt = tmp_path / "ckpt.pt"
+    first = AIRLTrainer(demo, "InvertedPendulum", cfg, seed=5, checkpoint_path=ckpt, progress=False)
+    first.train(iterations=2)
+    resumed = AIRLTrainer.load(ckpt, demo, progress=False).train()
+    assert torch.equal(params(resumed.policy), avg)
+    assert untimed(resumed.history) == untimed(straight.history)
+
+
+def test_policy_ema_decay_matches_hand_average(demo):
+    cfg = tiny_config(iterations=1, policy_ema=0.75)
+    trainer = AIRLTrainer(demo, "InvertedPendulum", cfg, seed=0, progress=False)
+    before = params(trainer.policy).clone()
+    trainer.train()
+    expected = 0.75 * before + 0.25 * params(trainer.policy)
+    torch.testing.assert_close(params(trainer.policy_avg), expected)
+
+
+@pytest.mark.parametrize("bad", [-0.1, 1.0, 1.5])
+def test_policy_ema_must_be_in_unit_interval(bad):
+    with pytest.raises(ValueError, match="policy_ema must be in"):
+        AIRLConfig(policy_ema=bad)
+
+
+def test_bc_term_reaches_ppo_and_pulls_policy_to_demo_actions(demo):
+    # with only the BC term mattering (a huge coefficient), the policy's NLL of the demo actions
+    # falls; with bc_coeff=0 the term is absent
+    ppo = PPOConfig(num_envs=2, epochs=2, minibatch_size=40, lr=1e-2)
+    base = dict(iterations=2, eval_every=2, ppo=ppo)
+    off = AIRLTrainer(demo, "InvertedPendulum", tiny_config(**base), seed=0, progress=False)
+    on = AIRLTrainer(
+        demo, "InvertedPendulum", tiny_config(**base, bc_coeff=50.0), seed=0, progress=False
+    )
+
+    def nll(trainer):
+        with torch.no_grad():
+            loc, scale = trainer.policy(trainer.expert["observation"])
+            dist = torch.distributions.Normal(loc, scale)
+            return float(-dist.log_prob(trainer.expert["action"]).sum(-1).mean())
+
+    start = nll(on)
+    assert nll(off) == start  # same seed, same initial policy
+    off.train()
+    on.train()
+    assert nll(on) < start - 0.05 and nll(on) < nll(off) - 0.05
+
+
+@pytest.mark.parametrize("bad", [-1.0, float("nan"), float("inf")])
+def test_bc_coeff_checked(bad):
+    with pytest.raises(ValueError, match="bc_coeff must be finite"):
+        AIRLConfig(bc_coeff=bad)
+    with pytest.raises(ValueError, match="bc_batch"):
+        AIRLConfig(bc_batch=0)

@@ -58,6 +58,16 @@ def test_discriminator_normalises_and_checks():
         SkillDiscriminator(2, 3, obs_scale=[1.0, 0.0])
 
 
+def test_discriminator_input_dims_select_coordinates():
+    disc = SkillDiscriminator(4, 3, hidden=(8,), obs_scale=[1.0, 2.0, 1.0, 1.0], input_dims=[1, 3])
+    obs = torch.tensor([[5.0, 4.0, -7.0, 1.0]])
+    torch.testing.assert_close(disc(obs), disc.net(torch.tensor([[2.0, 1.0]])))
+    assert "input_dims" not in disc.state_dict()  # from the config; old checkpoints load
+    for bad in ([], [0, 0], [4], [-1]):
+        with pytest.raises(ValueError, match="input_dims must be distinct indices"):
+            SkillDiscriminator(4, 3, input_dims=bad)
+
+
 def test_config_checks():
     with pytest.raises(ValueError, match="unknown DIAYN config keys"):
         DIAYNConfig.from_dict({"n_skill": 3})

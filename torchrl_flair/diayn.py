@@ -55,6 +55,9 @@ class SkillDiscriminator(nn.Module):
         hidden: hidden layer sizes (ReLU).
         obs_loc: fixed offset subtracted from observations (default 0).
         obs_scale: fixed divisor of observations (default 1).
+        input_dims: observation coordinates the discriminator sees (default all). DIAYN's
+            "x-y prior" (Eysenbach et al. 2019, §4.2): a discriminator on positions only makes
+            skills differ where they go rather than in any coordinate.
 
     Examples:
         >>> import torch
@@ -71,10 +74,16 @@ class SkillDiscriminator(nn.Module):
         hidden: Sequence[int] = (64, 64),
         obs_loc: Sequence[float] | None = None,
         obs_scale: Sequence[float] | None = None,
+        input_dims: Sequence[int] | None = None,
     ) -> None:
         super().__init__()
         if n_skills < 2:
             raise ValueError(f"n_skills must be >= 2, got {n_skills}")
+        dims = list(range(obs_dim)) if input_dims is None else [int(i) for i in input_dims]
+        if not dims or len(set(dims)) != len(dims) or not all(0 <= i < obs_dim for i in dims):
+            raise ValueError(
+                f"input_dims must be distinct indices in [0, {obs_dim}), got {input_dims!r}"
+            )
         self.n_skills = int(n_skills)
         loc = torch.zeros(obs_dim) if obs_loc is None else torch.as_tensor(obs_loc).float()
         scale = torch.ones(obs_dim) if obs_scale is None else torch.as_tensor(obs_scale).float()
@@ -82,8 +91,10 @@ class SkillDiscriminator(nn.Module):
             raise ValueError(f"obs_loc/obs_scale must be [{obs_dim}] with scale > 0")
         self.register_buffer("obs_loc", loc)
         self.register_buffer("obs_scale", scale)
+        # from the config, not the state dict (older checkpoints lack it)
+        self.register_buffer("input_dims", torch.tensor(dims, dtype=torch.long), persistent=False)
         layers: list[nn.Module] = []
-        size = obs_dim
+        size = len(dims)
         for h in hidden:
             layers += [nn.Linear(size, int(h)), nn.ReLU()]
             size = int(h)
@@ -91,7 +102,10 @@ class SkillDiscriminator(nn.Module):
         self.net = nn.Sequential(*layers)
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
-        return self.net((observation - self.obs_loc) / self.obs_scale)
+        x = (observation - self.obs_loc) / self.obs_scale
+        if self.input_dims.numel() != x.shape[-1]:
+            x = x.index_select(-1, self.input_dims)
+        return self.net(x)
 
 
 def diayn_reward(logits: torch.Tensor, skill: torch.Tensor) -> torch.Tensor:
@@ -176,6 +190,7 @@ class DIAYNConfig:
     hidden: list[int] = field(default_factory=lambda: [64, 64])
     disc_hidden: list[int] = field(default_factory=lambda: [64, 64])
     obs_scale: list[float] | None = None
+    disc_input_dims: list[int] | None = None
     lr: float = 3e-4
     disc_lr: float = 3e-4
     gamma: float = 0.99
@@ -314,7 +329,11 @@ class DIAYNTrainer:
         self.updater = SoftUpdate(self.loss, tau=cfg.tau)
         self.optim = torch.optim.Adam(self.loss.parameters(), lr=cfg.lr)
         self.disc = SkillDiscriminator(
-            self.obs_dim, cfg.n_skills, hidden=cfg.disc_hidden, obs_scale=cfg.obs_scale
+            self.obs_dim,
+            cfg.n_skills,
+            hidden=cfg.disc_hidden,
+            obs_scale=cfg.obs_scale,
+            input_dims=cfg.disc_input_dims,
         )
         self.disc_optim = torch.optim.Adam(self.disc.parameters(), lr=cfg.disc_lr)
         self.buffer = TensorDictReplayBuffer(

@@ -185,6 +185,12 @@ class AIRLTrainer:
         self.policy = GaussianMLPPrototype(
             obs_dim, act_dim, hidden=cfg.policy_hidden, init_log_std=cfg.init_log_std
         )
+        # the policy that is evaluated and returned: the live one, or its parameter average
+        self.policy_avg: GaussianMLPPrototype | None = None
+        if cfg.policy_ema > 0:
+            import copy
+
+            self.policy_avg = copy.deepcopy(self.policy).requires_grad_(False)
         self.env = make_env(
             env_name, num_envs=cfg.ppo.num_envs, seed=self.seed, horizon=self.train_horizon
         )
@@ -256,6 +262,14 @@ class AIRLTrainer:
         self.fusion.extend(new)
         return stats
 
+    def _bc_loss(self) -> torch.Tensor:
+        """Mean negative log-likelihood of ``bc_batch`` demo actions under the live policy."""
+        idx = torch.randint(self.expert.shape[0], (self.config.bc_batch,))
+        mb = self.expert[idx]
+        loc, scale = self.policy(mb["observation"])
+        nll = -torch.distributions.Normal(loc, scale).log_prob(mb["action"]).sum(-1).mean()
+        return self.config.bc_coeff * nll
+
     def _reward_fn(self, batch: TensorDictBase) -> torch.Tensor:
         td = TensorDict(
             {REWARD_INPUT: self._reward_inputs(batch["observation"])}, batch_size=batch.batch_size
@@ -263,10 +277,26 @@ class AIRLTrainer:
         self.discriminator.write_reward(td, key="learned_reward")
         return td["learned_reward"]
 
+    @property
+    def eval_policy(self) -> GaussianMLPPrototype:
+        """The policy evaluations score and :meth:`result` returns (the average with
+        ``config.policy_ema``, else the live policy)."""
+        return self.policy if self.policy_avg is None else self.policy_avg
+
+    @torch.no_grad()
+    def _update_average(self) -> None:
+        if self.policy_avg is None:
+            return
+        decay = self.config.policy_ema
+        for avg, live in zip(self.policy_avg.parameters(), self.policy.parameters(), strict=True):
+            avg.lerp_(live.detach(), 1.0 - decay)
+        for avg, live in zip(self.policy_avg.buffers(), self.policy.buffers(), strict=True):
+            avg.copy_(live)
+
     @torch.no_grad()
     def evaluate(self, episodes: int | None = None) -> dict[str, float]:
         """KL(demo ‖ policy) (raw and demo-standardised states) and env return over ``episodes``
-        reference-protocol rollouts."""
+        reference-protocol rollouts of :attr:`eval_policy`."""
         n = int(episodes or self.config.eval_episodes)
         env = make_env(
             self.env_name,
@@ -277,7 +307,7 @@ class AIRLTrainer:
         )
         from torchrl_flair.training.generator import prototype_actor
 
-        actor = prototype_actor(self.policy, spec=env.action_spec)
+        actor = prototype_actor(self.eval_policy, spec=env.action_spec)
         with set_exploration_type(ExplorationType.RANDOM):
             td = env.rollout(self.demo_horizon, actor, break_when_any_done=False)[:n]
         env.close()
@@ -315,7 +345,12 @@ class AIRLTrainer:
                 t1 = time.perf_counter()
                 d_stats = self._discriminator_update(batch)
                 t2 = time.perf_counter()
-                g_stats = self.generator.update(batch, reward_fn=self._reward_fn)
+                g_stats = self.generator.update(
+                    batch,
+                    reward_fn=self._reward_fn,
+                    aux_loss=self._bc_loss if cfg.bc_coeff > 0 else None,
+                )
+                self._update_average()
                 t3 = time.perf_counter()
                 self.iteration += 1
                 self.elapsed += t3 - t0
@@ -342,7 +377,9 @@ class AIRLTrainer:
                     if best is None or key not in best or ev[key] < best[key]:
                         self.best = {
                             "record": dict(record),
-                            "policy": {k: v.clone() for k, v in self.policy.state_dict().items()},
+                            "policy": {
+                                k: v.clone() for k, v in self.eval_policy.state_dict().items()
+                            },
                             "reward": {k: v.clone() for k, v in self.reward.state_dict().items()},
                         }
                     scalars.update({f"eval/{k}": v for k, v in ev.items()})
@@ -358,13 +395,14 @@ class AIRLTrainer:
         return self.result(time.perf_counter() - start)
 
     def result(self, seconds: float = 0.0) -> AIRLResult:
-        """The trained policy and reward (the best snapshot with ``config.keep_best``)."""
+        """The trained policy and reward (the best snapshot with ``config.keep_best``; the
+        parameter average with ``config.policy_ema``)."""
         import copy
 
-        policy, reward = self.policy, self.reward
+        policy, reward = self.eval_policy, self.reward
         best = None
         if self.config.keep_best and self.best is not None:
-            policy, reward = copy.deepcopy(self.policy), copy.deepcopy(self.reward)
+            policy, reward = copy.deepcopy(self.eval_policy), copy.deepcopy(self.reward)
             policy.load_state_dict(self.best["policy"])
             reward.load_state_dict(self.best["reward"])
             best = dict(self.best["record"])
@@ -395,6 +433,7 @@ class AIRLTrainer:
             "fusion": None if stored is None else stored.to_dict(),
             "torch_rng": torch.get_rng_state(),
             "best": self.best,
+            "policy_avg": None if self.policy_avg is None else self.policy_avg.state_dict(),
             "config": self.config.to_dict(),
             "env_name": self.env_name,
             "seed": self.seed,
@@ -415,6 +454,11 @@ class AIRLTrainer:
         self.history = list(state["history"])
         torch.set_rng_state(state["torch_rng"])
         self.best = state.get("best")
+        avg = state.get("policy_avg")
+        if (avg is None) != (self.policy_avg is None):
+            raise ValueError("checkpoint and config disagree on policy_ema (averaged policy)")
+        if avg is not None:
+            self.policy_avg.load_state_dict(avg)
 
     def save(self, path: str | os.PathLike) -> Path:
         """Writes a checkpoint atomically."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
@@ -50,6 +51,18 @@ class AIRLConfig:
             the velocity terms and barely sees a pole that is held steadier than the demo's;
             after standardisation every coordinate counts, so this choice keeps snapshots whose
             spread matches the demonstrator's.
+        policy_ema: decay of an exponential moving average of the policy's parameters, updated
+            after every generator update (``0``: off). When on, evaluations, ``keep_best`` and
+            the returned policy use the averaged policy; PPO keeps training the live one. The
+            adversarial game keeps the live policy wandering between evaluations; averaging
+            its iterates (as for GAN generators, Yazıcı et al. 2019) keeps the centre of that
+            wander. ``0.9`` averages over ~10 iterations.
+        bc_coeff: weight of a behaviour-cloning term added to every PPO minibatch loss: the
+            mean negative log-likelihood of ``bc_batch`` demonstration actions under the policy
+            (``0``: off, pure AIRL as the reference). The demo's actions are at hand and tell
+            the policy its gains and its action noise directly, which a state-only reward
+            conveys only through the states (GAIL + BC, Jena et al. 2020).
+        bc_batch: demonstration transitions per behaviour-cloning term.
         ppo: the generator's :class:`~torchrl_flair.training.PPOConfig`.
     """
 
@@ -72,6 +85,9 @@ class AIRLConfig:
     normalize_reward_inputs: bool = True
     keep_best: bool = True
     select_by: str = "kl"
+    policy_ema: float = 0.0
+    bc_coeff: float = 0.0
+    bc_batch: int = 256
     ppo: PPOConfig = field(default_factory=PPOConfig)
 
     def __post_init__(self) -> None:
@@ -85,6 +101,7 @@ class AIRLConfig:
             "eval_every",
             "eval_episodes",
             "checkpoint_every",
+            "bc_batch",
         ):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"AIRLConfig.{name} must be >= 1, got {getattr(self, name)}")
@@ -94,6 +111,10 @@ class AIRLConfig:
             raise ValueError(f"fusion_fraction must be in [0, 1), got {self.fusion_fraction}")
         if self.select_by not in ("kl", "kl_standardized"):
             raise ValueError(f"select_by must be 'kl' or 'kl_standardized', got {self.select_by!r}")
+        if not (math.isfinite(self.bc_coeff) and self.bc_coeff >= 0):
+            raise ValueError(f"bc_coeff must be finite and >= 0, got {self.bc_coeff}")
+        if not 0.0 <= self.policy_ema < 1.0:
+            raise ValueError(f"policy_ema must be in [0, 1), got {self.policy_ema}")
         if not self.disc_lr > 0:
             raise ValueError(f"disc_lr must be > 0, got {self.disc_lr}")
         self.reward_hidden = tuple(int(h) for h in self.reward_hidden)

@@ -184,13 +184,21 @@ class PPOGenerator(nn.Module):
         return next(self._iter)
 
     # -- update ----------------------------------------------------------------------------
-    def update(self, batch: TensorDictBase, reward_fn: RewardFn | None = None) -> dict:
+    def update(
+        self,
+        batch: TensorDictBase,
+        reward_fn: RewardFn | None = None,
+        aux_loss: Callable[[], torch.Tensor] | None = None,
+    ) -> dict:
         """Relabels ``("next", "reward")`` with ``reward_fn(batch)`` (if given) and runs PPO.
 
         Args:
             batch: from :meth:`collect`.
             reward_fn: maps the batch to a reward ``[..., 1]`` (e.g. a learned state reward
                 r(s_t)); ``None`` trains on the env reward.
+            aux_loss: called once per minibatch step; its scalar is added to the PPO loss
+                before the backward pass (e.g. a behaviour-cloning term on demonstration
+                transitions). Reported as ``loss_aux``.
 
         Returns:
             Mean PPO diagnostics of the update (floats).
@@ -222,6 +230,10 @@ class PPOGenerator(nn.Module):
                 total = out["loss_objective"] + out["loss_critic"]
                 if "loss_entropy" in out.keys():
                     total = total + out["loss_entropy"]
+                if aux_loss is not None:
+                    aux = aux_loss()
+                    total = total + aux
+                    stats["loss_aux"] = stats.get("loss_aux", 0.0) + float(aux.detach())
                 self.optim.zero_grad(set_to_none=True)
                 total.backward()
                 torch.nn.utils.clip_grad_norm_(self.loss.parameters(), cfg.max_grad_norm)

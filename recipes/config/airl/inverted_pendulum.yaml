@@ -28,6 +28,9 @@ airl:
   fusion_capacity: 100000
   fusion_fraction: 0.5
   select_by: kl            # keep the snapshot with the lowest "kl" (raw states) or "kl_standardized"
+  policy_ema: 0.9          # evaluate, select and return an EMA of the policy parameters (0: off)
+  bc_coeff: 0.1            # behaviour-cloning NLL of demo actions added to every PPO step (0: off)
+  bc_batch: 256
   eval_every: 10
   eval_episodes: 3
   checkpoint_every: 10

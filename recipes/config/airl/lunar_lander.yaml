@@ -27,6 +27,9 @@ airl:
   fusion_capacity: 100000
   fusion_fraction: 0.5
   select_by: kl            # keep the snapshot with the lowest "kl" (raw states) or "kl_standardized"
+  policy_ema: 0.0          # >0: evaluate, select and return an EMA of the policy parameters
+  bc_coeff: 0.0            # >0: add a behaviour-cloning NLL of demo actions to every PPO step
+  bc_batch: 256
   eval_every: 10
   eval_episodes: 3
   checkpoint_every: 10

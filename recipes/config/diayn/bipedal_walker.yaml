@@ -34,6 +34,7 @@ diayn:
   hidden: [64, 64]
   disc_hidden: [64, 64]
   obs_scale: null
+  disc_input_dims: null  # observation coordinates the skill discriminator sees (null: all)
   lr: 0.0003
   disc_lr: 0.0003
   gamma: 0.99

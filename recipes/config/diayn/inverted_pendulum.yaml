@@ -32,6 +32,7 @@ diayn:
   hidden: [64, 64]
   disc_hidden: [64, 64]
   obs_scale: null       # discriminator sees the raw observation (DIAYN's default)
+  disc_input_dims: null  # observation coordinates the skill discriminator sees (null: all)
   lr: 0.0003
   disc_lr: 0.0003
   gamma: 0.99
