@@ -50,6 +50,7 @@ def main() -> None:
         demo_ret = float(demo["next", "reward"].sum((-2, -1)).mean())
         airl_cfg = AIRLConfig.from_dict(OmegaConf.to_container(cfg.airl, resolve=True))
         airl_cfg.eval_episodes = 10
+        airl_cfg.policy_ema = 0.0  # score the BC-trained policy itself, not an average of it
         for seed in range(args.seeds):
             trainer = AIRLTrainer(demo, cfg.env, airl_cfg, seed=seed, progress=False)
             policy, expert = trainer.policy, trainer.expert
@@ -72,7 +73,7 @@ def main() -> None:
                     rows.append((step, ev["kl"] / trainer.kl_floor, ev["env_return"], err, std))
             last = rows[-1]
             print(
-                f"{name:10s} seed {seed}: BC {last[0]} steps, nll {float(loss):.3f},"
+                f"{name:10s} seed {seed}: BC {last[0]} steps, nll {float(loss.detach()):.3f},"
                 f" std {last[4]:.3f}"
                 f" | KL/floor {last[1]:.2f}, return {last[2]:.2f} (demo {demo_ret:.2f}),"
                 f" error {100 * last[3]:.1f} % | per eval (KL/floor, err %): "
