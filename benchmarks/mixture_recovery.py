@@ -20,6 +20,7 @@ Usage::
     .venv/bin/python benchmarks/mixture_recovery.py --bank 3 --budgets 300 --seeds 10
     .venv/bin/python benchmarks/mixture_recovery.py --trajectories 10 --mix-repeats 6
     .venv/bin/python benchmarks/mixture_recovery.py --strategies gp --budgets 900 --reeval 8
+    .venv/bin/python benchmarks/mixture_recovery.py --bank action5 --strategies gp,likelihood
 """
 
 from __future__ import annotations
@@ -39,7 +40,12 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--bank", type=int, choices=(3, 5), default=5)
+    parser.add_argument(
+        "--bank",
+        choices=("3", "5", "action5"),
+        default="5",
+        help="3 / 5: the KL recovery test's banks; action5: tests/test_action_fit.py's bank",
+    )
     parser.add_argument("--trajectories", type=int, default=3, help="R of the demonstration")
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--budgets", default="225,900", help="episode budgets, comma-separated")
@@ -61,8 +67,13 @@ def main() -> None:
     from torchrl_flair.modules import PolicyBank
 
     print(f"# {machine_info()}\n# command: {command_line()}")
-    bank = PolicyBank(recovery_bank(args.bank))
-    w_true = torch.tensor(RECOVERY_WEIGHTS[args.bank])
+    if args.bank == "action5":
+        from test_action_fit import ACTION_WEIGHTS5, action_bank5
+
+        bank, w_true = PolicyBank(action_bank5()), torch.tensor(ACTION_WEIGHTS5)
+    else:
+        bank = PolicyBank(recovery_bank(int(args.bank)))
+        w_true = torch.tensor(RECOVERY_WEIGHTS[int(args.bank)])
     demo = _record(bank, w_true, horizon=1000, seed=11, repeats=args.trajectories)
     print(
         f"# bank {args.bank}, true weights {[round(w, 3) for w in w_true.tolist()]}, demo "

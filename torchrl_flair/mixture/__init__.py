@@ -5,9 +5,11 @@ rollouts are closest (k-NN KL) to the demonstration; :class:`MixtureResult` is i
 checkpoint; strategies (:class:`ReferenceStrategy`, :class:`GaussianProcessStrategy`,
 :class:`DirichletCEMStrategy`) pick the candidates; :class:`BatchedMixtureRollout` is the
 default, replaceable rollout factory; :class:`KLProcessPool` shares a round's KL estimates with
-worker processes.
+worker processes; :func:`fit_mixture_weights` fits the weights to the demonstration's actions
+instead (no rollouts).
 """
 
+from torchrl_flair.mixture.action_fit import ActionFit, action_sum_log_prob, fit_mixture_weights
 from torchrl_flair.mixture.kl_pool import KLProcessPool
 from torchrl_flair.mixture.result import RESULT_FORMAT, MixtureCandidate, MixtureResult
 from torchrl_flair.mixture.search import BatchedMixtureRollout, MixtureRollout, optimize_mixture
@@ -15,6 +17,7 @@ from torchrl_flair.mixture.strategies import (
     STRATEGIES,
     DirichletCEMStrategy,
     GaussianProcessStrategy,
+    LikelihoodStrategy,
     ReferenceStrategy,
     SearchStrategy,
     make_strategy,
@@ -24,15 +27,19 @@ from torchrl_flair.mixture.strategies import (
 __all__ = [
     "RESULT_FORMAT",
     "STRATEGIES",
+    "ActionFit",
     "BatchedMixtureRollout",
     "DirichletCEMStrategy",
     "GaussianProcessStrategy",
     "KLProcessPool",
+    "LikelihoodStrategy",
     "MixtureCandidate",
     "MixtureResult",
     "MixtureRollout",
     "ReferenceStrategy",
     "SearchStrategy",
+    "action_sum_log_prob",
+    "fit_mixture_weights",
     "make_strategy",
     "optimize_mixture",
     "round_generator",

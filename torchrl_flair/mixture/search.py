@@ -26,7 +26,12 @@ from tqdm.auto import tqdm
 from torchrl_flair.envs import env_info, make_env
 from torchrl_flair.mixture.kl_pool import KLProcessPool
 from torchrl_flair.mixture.result import MixtureResult
-from torchrl_flair.mixture.strategies import SearchStrategy, make_strategy, round_generator
+from torchrl_flair.mixture.strategies import (
+    LikelihoodStrategy,
+    SearchStrategy,
+    make_strategy,
+    round_generator,
+)
 from torchrl_flair.modules.mixture_policy import (
     MixturePolicy,
     MixtureWeightsPrimer,
@@ -285,7 +290,10 @@ def optimize_mixture(
         mix_repeats: episodes per candidate. Default ``3`` (Garage).
         num_envs: episodes per round (envs of the batched rollout); a multiple of
             ``mix_repeats``. Default ``30`` (the rllab version's vectorised sampler).
-        strategy: ``"reference"`` (default), ``"gp"``, ``"cem"`` or a :class:`SearchStrategy`.
+        strategy: ``"reference"`` (default), ``"gp"``, ``"cem"``, ``"likelihood"`` (the
+            one-hots and the weights fitted to the demonstration's actions by
+            :func:`~torchrl_flair.mixture.fit_mixture_weights` first, then the GP search; needs
+            a TensorDict demonstration with actions) or a :class:`SearchStrategy`.
         seed: the search seed.
         horizon: steps per rollout episode. Default: the demonstration's T when it is a
             TensorDict, otherwise the env's reference T. (With ``rollout=``, the rollout's own
@@ -364,6 +372,15 @@ def optimize_mixture(
             f"max_episodes ({max_episodes}) must cover the {m} one-hot candidates, i.e. be >= "
             f"M × mix_repeats = {m * mix_repeats}"
         )
+    if isinstance(strategy, str) and strategy == LikelihoodStrategy.name:
+        from torchrl_flair.mixture.action_fit import fit_mixture_weights
+
+        if not isinstance(demonstration, TensorDictBase):
+            raise TypeError(
+                "strategy='likelihood' fits the demonstration's actions: pass a TensorDict "
+                "[R, T] with 'observation' and 'action', not a state tensor"
+            )
+        strategy = LikelihoodStrategy(fit_mixture_weights(demonstration, bank).weights)
     search = make_strategy(strategy)
     states, demo_steps = _demo_states(demonstration)
     if states.shape[0] < k + 1:

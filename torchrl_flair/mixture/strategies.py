@@ -380,7 +380,6 @@ class GaussianProcessStrategy(SearchStrategy):
         return {
             "name": self.name,
             "pool_size": self.pool_size,
-            "local_concentration": self.local_concentration,
             "lengthscales": list(self.lengthscales),
             "noise_ratios": list(self.noise_ratios),
             "offset": self.offset,
@@ -491,6 +490,78 @@ class GaussianProcessStrategy(SearchStrategy):
         return (out / out.sum(-1, keepdim=True)).to(torch.float32).contiguous()
 
 
+class LikelihoodStrategy(SearchStrategy):
+    """The one-hots, then given start weights (e.g. the action-likelihood fit), then ``then``.
+
+    ``optimize_mixture(strategy="likelihood")`` builds it with the weights of
+    :func:`~torchrl_flair.mixture.fit_mixture_weights` on the demonstration's actions, so the
+    search's first round already holds the maximum-likelihood mixture. The remaining slots of
+    that round roll the same weights out again (more episodes of one candidate, so its KL is
+    not a single lucky or unlucky draw); later rounds are proposed by ``then`` (default
+    :class:`GaussianProcessStrategy`) from the whole history. Random or nearby candidates in
+    the first round were tried and dropped: on the recovery checks the KL's noise then picks a
+    neighbour that is further from the true weights than the fit itself (measured in
+    ``benchmarks/RESULTS.md``).
+
+    Args:
+        start: ``[M]`` weights on the simplex.
+        then: the strategy of the later rounds.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_flair.mixture.strategies import LikelihoodStrategy
+        >>> LikelihoodStrategy(torch.tensor([0.2, 0.8])).propose(
+        ...     [], num_prototypes=2, num_candidates=4, seed=0, round_index=0)
+        tensor([[1.0000, 0.0000],
+                [0.0000, 1.0000],
+                [0.2000, 0.8000],
+                [0.2000, 0.8000]])
+    """
+
+    name = "likelihood"
+
+    def __init__(self, start: Tensor, then: SearchStrategy | None = None) -> None:
+        start = torch.as_tensor(start, dtype=torch.float32).flatten()
+        from torchrl_flair.modules.mixture_policy import check_mixture_weights
+
+        check_mixture_weights(start, start.numel(), name="LikelihoodStrategy start weights")
+        self.start = start
+        self.then = then if then is not None else GaussianProcessStrategy()
+
+    def config(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "start": [round(float(x), 6) for x in self.start],
+            "then": self.then.config(),
+        }
+
+    def propose(
+        self,
+        history: Sequence[MixtureCandidate],
+        *,
+        num_prototypes: int,
+        num_candidates: int,
+        seed: int,
+        round_index: int,
+    ) -> Tensor:
+        m, n = num_prototypes, num_candidates
+        if self.start.numel() != m:
+            raise ValueError(f"start weights have {self.start.numel()} entries, the bank has {m}")
+        eye = _one_hots_left(history, m, n)
+        if len(history) + eye.shape[0] > m or eye.shape[0] == n:  # start tried or not yet due
+            if eye.shape[0] > 0:
+                return eye
+            return self.then.propose(
+                history,
+                num_prototypes=m,
+                num_candidates=n,
+                seed=seed,
+                round_index=round_index,
+            )
+        copies = self.start[None].expand(n - eye.shape[0], m)
+        return torch.cat([eye, copies]).contiguous()
+
+
 def _initial_design(eye: Tensor, m: int, n: int, gen: torch.Generator) -> Tensor:
     """The remaining one-hots, then the uniform mixture, then ``Dirichlet(1)`` samples."""
     out = [eye]
@@ -540,6 +611,12 @@ def make_strategy(strategy: str | SearchStrategy) -> SearchStrategy:
     if isinstance(strategy, SearchStrategy):
         return strategy
     if isinstance(strategy, str):
+        if strategy == LikelihoodStrategy.name:
+            raise ValueError(
+                "strategy 'likelihood' needs the demonstration's actions: pass it to "
+                "optimize_mixture(strategy='likelihood'), or build "
+                "LikelihoodStrategy(fit_mixture_weights(demo, bank).weights)"
+            )
         if strategy not in STRATEGIES:
             raise ValueError(
                 f"unknown mixture search strategy {strategy!r}; known: {sorted(STRATEGIES)} "
