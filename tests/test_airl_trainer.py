@@ -192,8 +192,8 @@ def test_select_by_must_be_known():
         AIRLConfig(select_by="return")
 
 
-def test_policy_ema_is_evaluated_returned_and_resumed(demo, tmp_path):
-    cfg = tiny_config(iterations=4, eval_every=2, policy_ema=0.5, keep_best=False)
+def test_policy_ema_and_bc_are_evaluated_returned_and_resumed(demo, tmp_path):
+    cfg = tiny_config(iterations=4, eval_every=2, policy_ema=0.5, bc_coeff=0.5, keep_best=False)
     straight_trainer = AIRLTrainer(demo, "InvertedPendulum", cfg, seed=5, progress=False)
     init = params(straight_trainer.policy).clone()
     straight = straight_trainer.train()
