@@ -567,6 +567,7 @@ def test_full_size_recovery_and_gp_efficiency(m, weights, budget):
     if m == 5 and statistics.median(l1_gp) > 0.15:
         # measured, seeds 0-4: gp L1 0.16-0.60 (median 0.46) at KL 0.07-0.12, reference
         # (900 episodes) L1 0.12-0.59 (median 0.15) at KL 0.05-0.14: the two gain directions
-        # barely change the visited states, so low-KL weights lie along a valley
+        # barely change the visited states, so low-KL weights lie along a valley. The
+        # demonstration's actions do identify a 5-prototype mixture: tests/test_action_fit.py
         pytest.xfail(f"5 IP styles are only weakly identifiable from states: L1 {l1_gp}")
     assert statistics.median(l1_gp) <= 0.15
