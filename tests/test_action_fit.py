@@ -31,6 +31,17 @@ def action_bank5() -> list:
     ]
 
 
+#: the banks and known weights of the recovery checks (default suite: one demo; slow: ten)
+RECOVERY_CASES = pytest.mark.parametrize(
+    ("experts", "weights"),
+    [
+        (lambda: _experts(("left", "right", "wide-sway")), (0.2, 0.5, 0.3)),
+        (action_bank5, ACTION_WEIGHTS5),
+    ],
+    ids=["3-prototypes", "5-prototypes"],
+)
+
+
 def test_action_sum_log_prob_matches_a_gaussian_by_hand():
     gen = torch.Generator().manual_seed(0)
     f64 = torch.float64
@@ -50,14 +61,7 @@ def test_action_sum_log_prob_matches_a_gaussian_by_hand():
     torch.testing.assert_close(out[1], one_hot, atol=1e-6, rtol=0)
 
 
-@pytest.mark.parametrize(
-    ("experts", "weights"),
-    [
-        (lambda: _experts(("left", "right", "wide-sway")), (0.2, 0.5, 0.3)),
-        (action_bank5, ACTION_WEIGHTS5),
-    ],
-    ids=["3-prototypes", "5-prototypes"],
-)
+@RECOVERY_CASES
 def test_fit_recovers_known_mixture_weights(experts, weights):
     bank = PolicyBank(experts())
     w = torch.tensor(weights)
@@ -139,14 +143,7 @@ def test_search_with_likelihood_strategy_tries_the_fit_in_its_first_round(tmp_pa
 
 @pytest.mark.slow
 @pytest.mark.timeout(3600)
-@pytest.mark.parametrize(
-    ("experts", "weights"),
-    [
-        (lambda: _experts(("left", "right", "wide-sway")), (0.2, 0.5, 0.3)),
-        (action_bank5, ACTION_WEIGHTS5),
-    ],
-    ids=["3-prototypes", "5-prototypes"],
-)
+@RECOVERY_CASES
 def test_full_size_recovery_by_the_likelihood_search(experts, weights):
     """Ten demonstrations (recording seeds 11-20, R = 3, T = 1000) of known mixtures: the
     ``"likelihood"`` search recovers the weights to L1 <= 0.15 in one round (30 episodes),
