@@ -380,6 +380,7 @@ class GaussianProcessStrategy(SearchStrategy):
         return {
             "name": self.name,
             "pool_size": self.pool_size,
+            "local_concentration": self.local_concentration,
             "lengthscales": list(self.lengthscales),
             "noise_ratios": list(self.noise_ratios),
             "offset": self.offset,
