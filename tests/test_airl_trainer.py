@@ -18,6 +18,7 @@ from torchrl_flair.training import (
     PPOConfig,
     PPOGenerator,
 )
+from torchrl_flair.training.checkpoint import load_checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -256,3 +257,12 @@ def test_bc_coeff_checked(bad):
         AIRLConfig(bc_coeff=bad)
     with pytest.raises(ValueError, match="bc_batch"):
         AIRLConfig(bc_batch=0)
+
+
+def test_checkpoint_without_average_does_not_load_into_an_averaging_trainer(demo, tmp_path):
+    ckpt = tmp_path / "plain.pt"
+    cfg = tiny_config(iterations=1)
+    AIRLTrainer(demo, "InvertedPendulum", cfg, checkpoint_path=ckpt, progress=False).train()
+    averaging = AIRLTrainer(demo, "InvertedPendulum", tiny_config(policy_ema=0.5), progress=False)
+    with pytest.raises(CheckpointError, match="policy_ema"):
+        averaging.load_state_dict(load_checkpoint(ckpt, kind="airl"))

@@ -35,7 +35,7 @@ from torchrl_flair.modules.discriminator import AIRLDiscriminator
 from torchrl_flair.modules.prototypes import GaussianMLPPrototype
 from torchrl_flair.modules.rewards import StateRewardNet
 from torchrl_flair.objectives import AIRLLoss
-from torchrl_flair.training.checkpoint import load_checkpoint, save_checkpoint
+from torchrl_flair.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from torchrl_flair.training.config import AIRLConfig
 from torchrl_flair.training.generator import PPOGenerator
 
@@ -456,7 +456,7 @@ class AIRLTrainer:
         self.best = state.get("best")
         avg = state.get("policy_avg")
         if (avg is None) != (self.policy_avg is None):
-            raise ValueError("checkpoint and config disagree on policy_ema (averaged policy)")
+            raise CheckpointError("checkpoint and config disagree on policy_ema (averaged policy)")
         if avg is not None:
             self.policy_avg.load_state_dict(avg)
 
