@@ -14,6 +14,11 @@ Two definitions, both batched over demonstrations and candidate weight vectors:
   ``fixed_scale``, ``N(μ_m, fixed_scale²)``), computed with ``logsumexp`` over ``log w_m``
   (``w_m = 0`` contributes nothing), with the same optional floor.
 
+Neither is the exact density of the reference's action rule (every prototype samples, the
+actions are summed with the weights): that is ``N(Σ_m w_m μ_m, Σ_m w_m² σ_m²)``,
+:func:`torchrl_flair.mixture.action_sum_log_prob`, which
+:func:`torchrl_flair.mixture.fit_mixture_weights` maximises to recover mixture weights.
+
 With a one-hot weight on prototype k both reduce to a single Gaussian around ``μ_k``:
 the moment-matched one has scale ``σ_f`` and the mixture one has the learned ``σ_k``, so they are
 equal when ``mixture_log_likelihood(..., fixed_scale=REFERENCE_FIXED_SCALE)`` is used (this is
