@@ -24,10 +24,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch
 from tensordict import TensorDictBase
 from torch import Tensor
+
+if TYPE_CHECKING:
+    from torchrl_flair.modules import PolicyBank
 
 __all__ = ["ActionFit", "action_sum_log_prob", "fit_mixture_weights"]
 
@@ -102,7 +106,7 @@ def _demo_pairs(demonstration: TensorDictBase) -> tuple[Tensor, Tensor]:
 
 def fit_mixture_weights(
     demonstration: TensorDictBase,
-    bank,
+    bank: PolicyBank,
     *,
     steps: int = 1500,
     lr: float = 0.05,
