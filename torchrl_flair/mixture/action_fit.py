@@ -30,12 +30,12 @@ import torch
 from tensordict import TensorDictBase
 from torch import Tensor
 
+from torchrl_flair.modules.likelihood import _gaussian_log_prob
+
 if TYPE_CHECKING:
     from torchrl_flair.modules import PolicyBank
 
 __all__ = ["ActionFit", "action_sum_log_prob", "fit_mixture_weights"]
-
-_LOG_2PI = math.log(2 * math.pi)
 
 
 def action_sum_log_prob(actions: Tensor, loc: Tensor, scale: Tensor, weights: Tensor) -> Tensor:
@@ -62,8 +62,8 @@ def action_sum_log_prob(actions: Tensor, loc: Tensor, scale: Tensor, weights: Te
     """
     w = weights.unsqueeze(-1)  # [..., M, 1]
     mean = (w * loc).sum(-2)
-    var = (w.square() * scale.square()).sum(-2)
-    return -0.5 * ((actions - mean).square() / var + var.log() + _LOG_2PI).sum(-1)
+    std = (w.square() * scale.square()).sum(-2).sqrt()
+    return _gaussian_log_prob(actions, mean, std)
 
 
 @dataclass
