@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 import torch
 from omegaconf import OmegaConf
+from tensordict import TensorDict
 
 from torchrl_flair.data import DemonstrationSet
 from torchrl_flair.diayn import (
@@ -76,6 +77,52 @@ def test_config_checks():
     for path in sorted((ROOT / "recipes/config/diayn").glob("*.yaml")):  # every shipped config
         yaml = OmegaConf.load(path)
         DIAYNConfig.from_dict(OmegaConf.to_container(yaml.diayn, resolve=True))
+
+
+def test_obs_penalty_subtracts_weighted_l1_of_next_observation():
+    """The stillness penalty changes the SAC reward by exactly -w * sum |s'[dims]|."""
+    rewards = {}
+    for w in (0.0, 0.7):
+        cfg = DIAYNConfig.from_dict(dict(TINY, obs_penalty_dims=[1, 3], obs_penalty_weight=w))
+        trainer = DIAYNTrainer("InvertedPendulum", cfg, seed=0, progress=False)
+        g = torch.Generator().manual_seed(1)
+        n = 128
+        data = TensorDict(
+            {
+                "observation": torch.randn(n, 4, generator=g),
+                "skill": torch.eye(3)[torch.arange(n) % 3],
+                "action": torch.rand(n, 1, generator=g) * 2 - 1,
+                ("next", "observation"): torch.randn(n, 4, generator=g),
+                ("next", "skill"): torch.eye(3)[torch.arange(n) % 3],
+                ("next", "reward"): torch.randn(n, 1, generator=g),
+                ("next", "done"): torch.zeros(n, 1, dtype=torch.bool),
+                ("next", "terminated"): torch.zeros(n, 1, dtype=torch.bool),
+            },
+            batch_size=[n],
+        )
+        trainer.buffer.extend(data)
+        seen = []
+        loss = trainer.loss
+        trainer.loss = lambda b, loss=loss, seen=seen: (seen.append(b.clone()), loss(b))[1]
+        torch.manual_seed(5)
+        trainer._update()
+        rewards[w] = seen[0]
+    off, on = rewards[0.0], rewards[0.7]
+    assert torch.equal(off["next", "observation"], on["next", "observation"])  # same batch
+    expected = off["next", "reward"] - 0.7 * on["next", "observation"][:, [1, 3]].abs().sum(
+        -1, keepdim=True
+    )
+    torch.testing.assert_close(on["next", "reward"], expected)
+    with pytest.raises(ValueError, match="obs_penalty_dims must be"):
+        DIAYNTrainer(
+            "InvertedPendulum",
+            DIAYNConfig.from_dict(dict(TINY, obs_penalty_dims=[4], obs_penalty_weight=1.0)),
+            progress=False,
+        )
+    with pytest.raises(ValueError, match="needs obs_penalty_dims"):
+        DIAYNConfig.from_dict(dict(TINY, obs_penalty_weight=1.0))
+    with pytest.raises(ValueError, match="obs_penalty_weight must be finite"):
+        DIAYNConfig.from_dict(dict(TINY, obs_penalty_dims=[0], obs_penalty_weight=math.nan))
 
 
 def test_skill_rollout_keeps_skill():

@@ -7,10 +7,14 @@ episode, is rewarded with
           = \\log \\operatorname{softmax}(D_\\phi(s'))_z + \\log N,
 
 optionally mixed with the env reward (DIAYN-sum: ``task_reward_weight · r_env +
-skill_reward_weight · r_z``). The discriminator q_φ(z | s) is trained with cross-entropy on the
-next states of replay batches, and r_z is recomputed per batch with the current discriminator
-(never stored at collection). SAC is TorchRL's ``SACLoss`` (v2, twin Q, fixed α = 0.1), data
-comes from a ``Collector`` into a ``TensorDictReplayBuffer``.
+skill_reward_weight · r_z``) and, optionally, a stillness penalty
+``− obs_penalty_weight · Σ_{d ∈ obs_penalty_dims} |s'_d|`` on chosen next-observation
+coordinates (e.g. Lunar Lander's velocities and tilt: skills that fly to their own spot and
+hold it, instead of drifting along paths that the env's random start pushes apart).
+The discriminator q_φ(z | s) is trained with cross-entropy on the next states of replay batches, and
+r_z is recomputed per batch with the current discriminator (never stored at collection). SAC is
+TorchRL's ``SACLoss`` (v2, twin Q, fixed α = 0.1), data comes from a ``Collector`` into a
+``TensorDictReplayBuffer``.
 
 Examples:
     >>> import torch
@@ -175,7 +179,9 @@ class DIAYNConfig:
 
     ``utd`` is gradient updates per collected env frame; ``train_horizon`` the fixed episode
     length used in training (each episode draws a new skill); ``task_reward_weight`` mixes the env
-    reward in (0 = pure DIAYN).
+    reward in (0 = pure DIAYN); ``obs_penalty_weight`` > 0 subtracts
+    ``obs_penalty_weight · Σ |s'_d|`` over the next observation's coordinates
+    ``obs_penalty_dims`` (a stillness penalty; both default off).
     """
 
     n_skills: int = 10
@@ -198,6 +204,8 @@ class DIAYNConfig:
     alpha: float = 0.1
     task_reward_weight: float = 0.0
     skill_reward_weight: float = 1.0
+    obs_penalty_dims: list[int] | None = None
+    obs_penalty_weight: float = 0.0
     eval_every: int = 10_000
     eval_horizon: int = 1000
     checkpoint_every: int = 5_000
@@ -222,6 +230,12 @@ class DIAYNConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(cfg, name)}")
         if cfg.n_skills < 2 or cfg.utd < 0:
             raise ValueError("n_skills must be >= 2 and utd >= 0")
+        if not math.isfinite(float(cfg.obs_penalty_weight)) or cfg.obs_penalty_weight < 0:
+            raise ValueError(
+                f"obs_penalty_weight must be finite and >= 0, got {cfg.obs_penalty_weight!r}"
+            )
+        if cfg.obs_penalty_weight > 0 and not cfg.obs_penalty_dims:
+            raise ValueError("obs_penalty_weight > 0 needs obs_penalty_dims (a list of indices)")
         return cfg
 
 
@@ -336,6 +350,18 @@ class DIAYNTrainer:
             input_dims=cfg.disc_input_dims,
         )
         self.disc_optim = torch.optim.Adam(self.disc.parameters(), lr=cfg.disc_lr)
+        self._penalty_dims = None
+        if cfg.obs_penalty_dims is not None:
+            dims = list(cfg.obs_penalty_dims)
+            if not dims or any(
+                isinstance(d, bool) or not isinstance(d, int) or not 0 <= d < self.obs_dim
+                for d in dims
+            ):
+                raise ValueError(
+                    f"obs_penalty_dims must be a non-empty list of ints in [0, {self.obs_dim}), "
+                    f"got {cfg.obs_penalty_dims!r}"
+                )
+            self._penalty_dims = torch.tensor(dims)
         self.buffer = TensorDictReplayBuffer(
             storage=LazyTensorStorage(max(cfg.total_frames, 1)), batch_size=cfg.batch_size
         )
@@ -357,10 +383,11 @@ class DIAYNTrainer:
         self.disc_optim.step()
         r_z = diayn_reward(logits.detach(), z)
         r_env = b["next", "reward"]
-        b.set(
-            ("next", "reward"),
-            self.cfg.skill_reward_weight * r_z + self.cfg.task_reward_weight * r_env,
-        )
+        reward = self.cfg.skill_reward_weight * r_z + self.cfg.task_reward_weight * r_env
+        if self._penalty_dims is not None and self.cfg.obs_penalty_weight > 0:
+            penalty = b["next", "observation"][..., self._penalty_dims].abs().sum(-1, keepdim=True)
+            reward = reward - self.cfg.obs_penalty_weight * penalty
+        b.set(("next", "reward"), reward)
         out = self.loss(b)
         self.optim.zero_grad()
         (out["loss_actor"] + out["loss_qvalue"]).backward()

@@ -40,6 +40,8 @@ diayn:
   alpha: 0.1
   task_reward_weight: 2.0
   skill_reward_weight: 1.0
+  obs_penalty_dims: null   # next-observation coordinates of a stillness penalty (null: none)
+  obs_penalty_weight: 0.0  # reward -= weight * sum |s'[dims]|
   eval_every: 50000
   eval_horizon: 1000
   checkpoint_every: 10000
