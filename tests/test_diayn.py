@@ -79,34 +79,44 @@ def test_config_checks():
         DIAYNConfig.from_dict(OmegaConf.to_container(yaml.diayn, resolve=True))
 
 
+def _random_batch(n: int = 128, seed: int = 1) -> TensorDict:
+    g = torch.Generator().manual_seed(seed)
+    skill = torch.eye(3)[torch.arange(n) % 3]
+    return TensorDict(
+        {
+            "observation": torch.randn(n, 4, generator=g),
+            "skill": skill,
+            "action": torch.rand(n, 1, generator=g) * 2 - 1,
+            ("next", "observation"): torch.randn(n, 4, generator=g),
+            ("next", "skill"): skill,
+            ("next", "reward"): torch.randn(n, 1, generator=g),
+            ("next", "done"): torch.zeros(n, 1, dtype=torch.bool),
+            ("next", "terminated"): torch.zeros(n, 1, dtype=torch.bool),
+        },
+        batch_size=[n],
+    )
+
+
+def _rewards_seen(cfg: DIAYNConfig, updates: int = 1) -> tuple[DIAYNTrainer, list[TensorDict]]:
+    """Runs ``updates`` SAC updates on a fixed buffer, returns the batches SAC was given."""
+    trainer = DIAYNTrainer("InvertedPendulum", cfg, seed=0, progress=False)
+    trainer.buffer.extend(_random_batch())
+    seen: list[TensorDict] = []
+    loss = trainer.loss
+    trainer.loss = lambda b: (seen.append(b.clone()), loss(b))[1]
+    torch.manual_seed(5)
+    for _ in range(updates):
+        trainer._update()
+    trainer.loss = loss
+    return trainer, seen
+
+
 def test_obs_penalty_subtracts_weighted_l1_of_next_observation():
     """The stillness penalty changes the SAC reward by exactly -w * sum |s'[dims]|."""
     rewards = {}
     for w in (0.0, 0.7):
         cfg = DIAYNConfig.from_dict(dict(TINY, obs_penalty_dims=[1, 3], obs_penalty_weight=w))
-        trainer = DIAYNTrainer("InvertedPendulum", cfg, seed=0, progress=False)
-        g = torch.Generator().manual_seed(1)
-        n = 128
-        data = TensorDict(
-            {
-                "observation": torch.randn(n, 4, generator=g),
-                "skill": torch.eye(3)[torch.arange(n) % 3],
-                "action": torch.rand(n, 1, generator=g) * 2 - 1,
-                ("next", "observation"): torch.randn(n, 4, generator=g),
-                ("next", "skill"): torch.eye(3)[torch.arange(n) % 3],
-                ("next", "reward"): torch.randn(n, 1, generator=g),
-                ("next", "done"): torch.zeros(n, 1, dtype=torch.bool),
-                ("next", "terminated"): torch.zeros(n, 1, dtype=torch.bool),
-            },
-            batch_size=[n],
-        )
-        trainer.buffer.extend(data)
-        seen = []
-        loss = trainer.loss
-        trainer.loss = lambda b, loss=loss, seen=seen: (seen.append(b.clone()), loss(b))[1]
-        torch.manual_seed(5)
-        trainer._update()
-        rewards[w] = seen[0]
+        rewards[w] = _rewards_seen(cfg)[1][0]
     off, on = rewards[0.0], rewards[0.7]
     assert torch.equal(off["next", "observation"], on["next", "observation"])  # same batch
     expected = off["next", "reward"] - 0.7 * on["next", "observation"][:, [1, 3]].abs().sum(
@@ -123,6 +133,37 @@ def test_obs_penalty_subtracts_weighted_l1_of_next_observation():
         DIAYNConfig.from_dict(dict(TINY, obs_penalty_weight=1.0))
     with pytest.raises(ValueError, match="obs_penalty_weight must be finite"):
         DIAYNConfig.from_dict(dict(TINY, obs_penalty_dims=[0], obs_penalty_weight=math.nan))
+
+
+def test_consistency_penalty_uses_moving_average_per_skill(tmp_path):
+    """reward -= w * sum |s'[dims] - mu_z|, mu_z an EMA of skill z's replayed next states."""
+    base = dict(TINY, consistency_dims=[0, 2], consistency_ema=0.25)
+    _, off = _rewards_seen(DIAYNConfig.from_dict(dict(base, consistency_weight=0.0)), 2)
+    trainer, on = _rewards_seen(DIAYNConfig.from_dict(dict(base, consistency_weight=0.5)), 2)
+    mu = torch.full((3, 2), math.nan)
+    for b_off, b_on in zip(off, on, strict=True):
+        assert torch.equal(b_off["next", "observation"], b_on["next", "observation"])
+        s = b_on["next", "observation"][:, [0, 2]]
+        k = b_on["skill"].argmax(-1)
+        for z in range(3):
+            if bool((k == z).any()):
+                m = s[k == z].mean(0)
+                mu[z] = m if bool(torch.isnan(mu[z]).any()) else mu[z] + 0.25 * (m - mu[z])
+        expected = b_off["next", "reward"] - 0.5 * (s - mu[k]).abs().sum(-1, keepdim=True)
+        torch.testing.assert_close(b_on["next", "reward"], expected)
+    torch.testing.assert_close(trainer.centroid, mu)
+    ckpt = trainer.save(tmp_path / "ck.pt")
+    torch.testing.assert_close(DIAYNTrainer.load(ckpt, progress=False).centroid, mu)
+    with pytest.raises(ValueError, match="consistency_ema must be in"):
+        DIAYNConfig.from_dict(dict(base, consistency_ema=0.0))
+    with pytest.raises(ValueError, match="needs consistency_dims"):
+        DIAYNConfig.from_dict(dict(TINY, consistency_weight=1.0))
+    with pytest.raises(ValueError, match="consistency_dims must be"):
+        DIAYNTrainer(
+            "InvertedPendulum",
+            DIAYNConfig.from_dict(dict(base, consistency_dims=[0, 7])),
+            progress=False,
+        )
 
 
 def test_skill_rollout_keeps_skill():

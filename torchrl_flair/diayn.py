@@ -10,7 +10,11 @@ optionally mixed with the env reward (DIAYN-sum: ``task_reward_weight · r_env +
 skill_reward_weight · r_z``) and, optionally, a stillness penalty
 ``− obs_penalty_weight · Σ_{d ∈ obs_penalty_dims} |s'_d|`` on chosen next-observation
 coordinates (e.g. Lunar Lander's velocities and tilt: skills that fly to their own spot and
-hold it, instead of drifting along paths that the env's random start pushes apart).
+hold it, instead of drifting along paths that the env's random start pushes apart), and a
+skill-consistency penalty ``− consistency_weight · Σ_{d ∈ consistency_dims} |s'_d − μ_{z,d}|``,
+where ``μ_z`` is an exponential moving average of skill z's next states on those coordinates
+(DIAYN's reward saturates at log N once skills are told apart, so nothing else asks the three
+rollouts of one skill to end up in the same place).
 The discriminator q_φ(z | s) is trained with cross-entropy on the next states of replay batches, and
 r_z is recomputed per batch with the current discriminator (never stored at collection). SAC is
 TorchRL's ``SACLoss`` (v2, twin Q, fixed α = 0.1), data comes from a ``Collector`` into a
@@ -181,7 +185,10 @@ class DIAYNConfig:
     length used in training (each episode draws a new skill); ``task_reward_weight`` mixes the env
     reward in (0 = pure DIAYN); ``obs_penalty_weight`` > 0 subtracts
     ``obs_penalty_weight · Σ |s'_d|`` over the next observation's coordinates
-    ``obs_penalty_dims`` (a stillness penalty; both default off).
+    ``obs_penalty_dims`` (a stillness penalty; both default off); ``consistency_weight`` > 0
+    subtracts ``consistency_weight · Σ |s'_d − μ_{z,d}|`` over ``consistency_dims``, with
+    ``μ_z`` the moving average (rate ``consistency_ema`` per update) of skill z's replayed next
+    states (a skill-consistency penalty; default off).
     """
 
     n_skills: int = 10
@@ -206,6 +213,9 @@ class DIAYNConfig:
     skill_reward_weight: float = 1.0
     obs_penalty_dims: list[int] | None = None
     obs_penalty_weight: float = 0.0
+    consistency_dims: list[int] | None = None
+    consistency_weight: float = 0.0
+    consistency_ema: float = 0.01
     eval_every: int = 10_000
     eval_horizon: int = 1000
     checkpoint_every: int = 5_000
@@ -236,6 +246,14 @@ class DIAYNConfig:
             )
         if cfg.obs_penalty_weight > 0 and not cfg.obs_penalty_dims:
             raise ValueError("obs_penalty_weight > 0 needs obs_penalty_dims (a list of indices)")
+        if not math.isfinite(float(cfg.consistency_weight)) or cfg.consistency_weight < 0:
+            raise ValueError(
+                f"consistency_weight must be finite and >= 0, got {cfg.consistency_weight!r}"
+            )
+        if cfg.consistency_weight > 0 and not cfg.consistency_dims:
+            raise ValueError("consistency_weight > 0 needs consistency_dims (a list of indices)")
+        if not 0 < float(cfg.consistency_ema) <= 1:
+            raise ValueError(f"consistency_ema must be in (0, 1], got {cfg.consistency_ema!r}")
         return cfg
 
 
@@ -350,18 +368,11 @@ class DIAYNTrainer:
             input_dims=cfg.disc_input_dims,
         )
         self.disc_optim = torch.optim.Adam(self.disc.parameters(), lr=cfg.disc_lr)
-        self._penalty_dims = None
-        if cfg.obs_penalty_dims is not None:
-            dims = list(cfg.obs_penalty_dims)
-            if not dims or any(
-                isinstance(d, bool) or not isinstance(d, int) or not 0 <= d < self.obs_dim
-                for d in dims
-            ):
-                raise ValueError(
-                    f"obs_penalty_dims must be a non-empty list of ints in [0, {self.obs_dim}), "
-                    f"got {cfg.obs_penalty_dims!r}"
-                )
-            self._penalty_dims = torch.tensor(dims)
+        self._penalty_dims = self._check_dims("obs_penalty_dims", cfg.obs_penalty_dims)
+        self._consistency_dims = self._check_dims("consistency_dims", cfg.consistency_dims)
+        n_cons = 0 if self._consistency_dims is None else len(self._consistency_dims)
+        # per-skill moving average of next states on consistency_dims (NaN: skill not yet seen)
+        self.centroid = torch.full((cfg.n_skills, n_cons), math.nan)
         self.buffer = TensorDictReplayBuffer(
             storage=LazyTensorStorage(max(cfg.total_frames, 1)), batch_size=cfg.batch_size
         )
@@ -371,6 +382,33 @@ class DIAYNTrainer:
         self.history: list[dict[str, float]] = []
         self._update_debt = 0.0
         self._logger = None
+
+    def _check_dims(self, name: str, dims: list[int] | None) -> torch.Tensor | None:
+        if dims is None:
+            return None
+        dims = list(dims)
+        if not dims or any(
+            isinstance(d, bool) or not isinstance(d, int) or not 0 <= d < self.obs_dim for d in dims
+        ):
+            raise ValueError(
+                f"{name} must be a non-empty list of ints in [0, {self.obs_dim}), got {dims!r}"
+            )
+        return torch.tensor(dims)
+
+    def _consistency_penalty(self, next_obs: torch.Tensor, skill: torch.Tensor) -> torch.Tensor:
+        """Updates the per-skill moving averages with the batch, returns ``Σ |s' − μ_z|``."""
+        s = next_obs[..., self._consistency_dims]
+        n_skills = self.cfg.n_skills
+        counts = torch.zeros(n_skills).index_add_(0, skill, torch.ones(skill.shape[0]))
+        sums = torch.zeros(n_skills, s.shape[-1]).index_add_(0, skill, s)
+        seen = counts > 0
+        batch_mean = sums[seen] / counts[seen, None]
+        old = self.centroid[seen]
+        rate = self.cfg.consistency_ema
+        self.centroid[seen] = torch.where(
+            torch.isnan(old), batch_mean, old + rate * (batch_mean - old)
+        )
+        return (s - self.centroid[skill]).abs().sum(-1, keepdim=True)
 
     # -- training -------------------------------------------------------------------------
     def _update(self) -> dict[str, float]:
@@ -387,6 +425,9 @@ class DIAYNTrainer:
         if self._penalty_dims is not None and self.cfg.obs_penalty_weight > 0:
             penalty = b["next", "observation"][..., self._penalty_dims].abs().sum(-1, keepdim=True)
             reward = reward - self.cfg.obs_penalty_weight * penalty
+        if self._consistency_dims is not None and self.cfg.consistency_weight > 0:
+            spread = self._consistency_penalty(b["next", "observation"], z.argmax(-1))
+            reward = reward - self.cfg.consistency_weight * spread
         b.set(("next", "reward"), reward)
         out = self.loss(b)
         self.optim.zero_grad()
@@ -528,6 +569,7 @@ class DIAYNTrainer:
                 ".".join(k) if isinstance(k, tuple) else k: v for k, v in data.items(True, True)
             },
             "rng": torch.get_rng_state(),
+            "centroid": self.centroid.clone(),
         }
 
     def save(self, path: str | Path) -> Path:
@@ -558,6 +600,15 @@ class DIAYNTrainer:
         trainer.frames, trainer.updates = int(state["frames"]), int(state["updates"])
         trainer.seconds, trainer._update_debt = float(state["seconds"]), float(state["update_debt"])
         torch.set_rng_state(state["rng"])
+        if "centroid" in state:  # absent in checkpoints written before the consistency penalty
+            if state["centroid"].shape != trainer.centroid.shape:
+                from torchrl_flair.training.checkpoint import CheckpointError
+
+                raise CheckpointError(
+                    f"{path}: centroid shape {tuple(state['centroid'].shape)} does not match the "
+                    f"config's {tuple(trainer.centroid.shape)}"
+                )
+            trainer.centroid = state["centroid"].clone()
         return trainer
 
     def skill_policy_state(self) -> dict[str, torch.Tensor]:

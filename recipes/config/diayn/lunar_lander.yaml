@@ -45,6 +45,9 @@ diayn:
   skill_reward_weight: 1.0
   obs_penalty_dims: null   # next-observation coordinates of a stillness penalty (null: none)
   obs_penalty_weight: 0.0  # reward -= weight * sum |s'[dims]|
+  consistency_dims: null   # coordinates pulled towards each skill's moving-average state (null: none)
+  consistency_weight: 0.0  # reward -= weight * sum |s'[dims] - mu_z[dims]|
+  consistency_ema: 0.01    # moving-average rate of mu_z per update
   eval_every: 40000
   eval_horizon: 500
   checkpoint_every: 10000
