@@ -188,7 +188,9 @@ class DIAYNConfig:
     ``obs_penalty_dims`` (a stillness penalty; both default off); ``consistency_weight`` > 0
     subtracts ``consistency_weight · Σ |s'_d − μ_{z,d}|`` over ``consistency_dims``, with
     ``μ_z`` the moving average (rate ``consistency_ema`` per update) of skill z's replayed next
-    states (a skill-consistency penalty; default off).
+    states (a skill-consistency penalty; default off); with ``consistency_by_time`` the average
+    is kept per skill *and* episode step (``μ_{z,t}``: the skill's mean path rather than its
+    mean place).
     """
 
     n_skills: int = 10
@@ -216,6 +218,7 @@ class DIAYNConfig:
     consistency_dims: list[int] | None = None
     consistency_weight: float = 0.0
     consistency_ema: float = 0.01
+    consistency_by_time: bool = False
     eval_every: int = 10_000
     eval_horizon: int = 1000
     checkpoint_every: int = 5_000
@@ -371,8 +374,10 @@ class DIAYNTrainer:
         self._penalty_dims = self._check_dims("obs_penalty_dims", cfg.obs_penalty_dims)
         self._consistency_dims = self._check_dims("consistency_dims", cfg.consistency_dims)
         n_cons = 0 if self._consistency_dims is None else len(self._consistency_dims)
-        # per-skill moving average of next states on consistency_dims (NaN: skill not yet seen)
-        self.centroid = torch.full((cfg.n_skills, n_cons), math.nan)
+        # per-skill (and, by time, per-step) moving average of next states on consistency_dims
+        # (NaN: not yet seen), flattened to [cells, dims]
+        self._steps_per_skill = cfg.train_horizon + 1 if cfg.consistency_by_time else 1
+        self.centroid = torch.full((cfg.n_skills * self._steps_per_skill, n_cons), math.nan)
         self.buffer = TensorDictReplayBuffer(
             storage=LazyTensorStorage(max(cfg.total_frames, 1)), batch_size=cfg.batch_size
         )
@@ -395,12 +400,12 @@ class DIAYNTrainer:
             )
         return torch.tensor(dims)
 
-    def _consistency_penalty(self, next_obs: torch.Tensor, skill: torch.Tensor) -> torch.Tensor:
-        """Updates the per-skill moving averages with the batch, returns ``Σ |s' − μ_z|``."""
+    def _consistency_penalty(self, next_obs: torch.Tensor, cell: torch.Tensor) -> torch.Tensor:
+        """Updates the moving averages of the batch's cells, returns ``Σ |s' − μ_cell|``."""
         s = next_obs[..., self._consistency_dims]
-        n_skills = self.cfg.n_skills
-        counts = torch.zeros(n_skills).index_add_(0, skill, torch.ones(skill.shape[0]))
-        sums = torch.zeros(n_skills, s.shape[-1]).index_add_(0, skill, s)
+        n_cells = self.centroid.shape[0]
+        counts = torch.zeros(n_cells).index_add_(0, cell, torch.ones(cell.shape[0]))
+        sums = torch.zeros(n_cells, s.shape[-1]).index_add_(0, cell, s)
         seen = counts > 0
         batch_mean = sums[seen] / counts[seen, None]
         old = self.centroid[seen]
@@ -408,7 +413,7 @@ class DIAYNTrainer:
         self.centroid[seen] = torch.where(
             torch.isnan(old), batch_mean, old + rate * (batch_mean - old)
         )
-        return (s - self.centroid[skill]).abs().sum(-1, keepdim=True)
+        return (s - self.centroid[cell]).abs().sum(-1, keepdim=True)
 
     # -- training -------------------------------------------------------------------------
     def _update(self) -> dict[str, float]:
@@ -426,7 +431,11 @@ class DIAYNTrainer:
             penalty = b["next", "observation"][..., self._penalty_dims].abs().sum(-1, keepdim=True)
             reward = reward - self.cfg.obs_penalty_weight * penalty
         if self._consistency_dims is not None and self.cfg.consistency_weight > 0:
-            spread = self._consistency_penalty(b["next", "observation"], z.argmax(-1))
+            cell = z.argmax(-1)
+            if self.cfg.consistency_by_time:
+                step = b["next", "step_count"].reshape(-1).clamp(0, self._steps_per_skill - 1)
+                cell = cell * self._steps_per_skill + step
+            spread = self._consistency_penalty(b["next", "observation"], cell)
             reward = reward - self.cfg.consistency_weight * spread
         b.set(("next", "reward"), reward)
         out = self.loss(b)
@@ -479,17 +488,20 @@ class DIAYNTrainer:
             )
             last_ckpt, last_eval = self.frames, self.frames
             stats: dict[str, float] = {}
+            keys = [
+                "observation",
+                "skill",
+                "action",
+                ("next", "observation"),
+                ("next", "skill"),
+                ("next", "reward"),
+                ("next", "done"),
+                ("next", "terminated"),
+            ]
+            if cfg.consistency_by_time:
+                keys.append(("next", "step_count"))
             for data in collector:
-                data = data.reshape(-1).select(
-                    "observation",
-                    "skill",
-                    "action",
-                    ("next", "observation"),
-                    ("next", "skill"),
-                    ("next", "reward"),
-                    ("next", "done"),
-                    ("next", "terminated"),
-                )
+                data = data.reshape(-1).select(*keys)
                 self.buffer.extend(data)
                 self.frames += data.numel()
                 bar.update(data.numel())

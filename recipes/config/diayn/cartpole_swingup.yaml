@@ -45,6 +45,7 @@ diayn:
   consistency_dims: null   # coordinates pulled towards each skill's moving-average state (null: none)
   consistency_weight: 0.0  # reward -= weight * sum |s'[dims] - mu_z[dims]|
   consistency_ema: 0.01    # moving-average rate of mu_z per update
+  consistency_by_time: false  # one average per skill and episode step (its mean path)
   eval_every: 50000
   eval_horizon: 1000
   checkpoint_every: 10000

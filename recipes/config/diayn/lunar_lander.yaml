@@ -48,6 +48,7 @@ diayn:
   consistency_dims: null   # coordinates pulled towards each skill's moving-average state (null: none)
   consistency_weight: 0.0  # reward -= weight * sum |s'[dims] - mu_z[dims]|
   consistency_ema: 0.01    # moving-average rate of mu_z per update
+  consistency_by_time: false  # one average per skill and episode step (its mean path)
   eval_every: 40000
   eval_horizon: 500
   checkpoint_every: 10000
