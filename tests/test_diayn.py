@@ -92,6 +92,7 @@ def _random_batch(n: int = 128, seed: int = 1) -> TensorDict:
             ("next", "reward"): torch.randn(n, 1, generator=g),
             ("next", "done"): torch.zeros(n, 1, dtype=torch.bool),
             ("next", "terminated"): torch.zeros(n, 1, dtype=torch.bool),
+            ("next", "step_count"): (torch.arange(n)[:, None] // 3) % 4,
         },
         batch_size=[n],
     )
@@ -164,6 +165,23 @@ def test_consistency_penalty_uses_moving_average_per_skill(tmp_path):
             DIAYNConfig.from_dict(dict(base, consistency_dims=[0, 7])),
             progress=False,
         )
+
+
+def test_consistency_by_time_keeps_one_average_per_skill_and_step():
+    base = dict(TINY, train_horizon=3, consistency_dims=[1], consistency_ema=1.0)
+    cfg = DIAYNConfig.from_dict(dict(base, consistency_weight=2.0, consistency_by_time=True))
+    trainer, on = _rewards_seen(cfg)
+    _, off = _rewards_seen(DIAYNConfig.from_dict(dict(base, consistency_weight=0.0)))
+    b = on[0]
+    s, k, t = b["next", "observation"][:, 1], b["skill"].argmax(-1), b["next", "step_count"][:, 0]
+    mu = torch.full((3, 4), math.nan)  # rate 1: the batch mean of each (skill, step) cell
+    for z in range(3):
+        for step in range(4):
+            if bool(((k == z) & (t == step)).any()):
+                mu[z, step] = s[(k == z) & (t == step)].mean()
+    torch.testing.assert_close(trainer.centroid[:, 0], mu.reshape(-1))
+    expected = off[0]["next", "reward"] - 2.0 * (s - mu[k, t]).abs()[:, None]
+    torch.testing.assert_close(b["next", "reward"], expected)
 
 
 def test_skill_rollout_keeps_skill():
