@@ -285,8 +285,7 @@ def test_shipped_ip_diayn_policy_loads():
 
 
 def test_shipped_lunar_diayn_policy_reproduces_its_demos():
-    """The set was recorded with the skills' mean actions (``demos.deterministic``), so the
-    shipped policy replays it exactly from the recorded seed."""
+    """Sampled actions, but seeded: the shipped policy replays the set's first steps."""
     from safetensors.torch import load_file
 
     from torchrl_flair.datasets import dataset_path, load_dataset, provenance
@@ -294,15 +293,13 @@ def test_shipped_lunar_diayn_policy_reproduces_its_demos():
 
     demos = load_dataset("lunar_diayn")
     assert (demos.env_name, len(demos), demos.horizon) == ("LunarLanderContinuous", 10, 500)
-    assert demos.metadata["actions"] == "mean"
+    assert demos.metadata["actions"] == "sampled"
     prov = provenance("lunar_diayn")
     assert prov["env_steps"] == prov["training_frames"] + 10 * 3 * 500
     spec = make_env("LunarLanderContinuous", num_envs=1, batched=True).action_spec_unbatched
     actor = make_skill_actor(8, 10, spec, hidden=(64, 64))
     actor.load_state_dict(load_file(str(dataset_path("lunar_diayn") / "policy.safetensors")))
-    td = skill_rollout(
-        "LunarLanderContinuous", actor, 10, repeats=3, horizon=60, seed=2000, deterministic=True
-    )
+    td = skill_rollout("LunarLanderContinuous", actor, 10, repeats=3, horizon=60, seed=2000)
     for k, demo in enumerate(demos):
         assert bool((demo["strategy"] == k).all())
         torch.testing.assert_close(td[k]["observation"], demo["observation"][:, :60])
