@@ -32,21 +32,24 @@ def _policy(args: argparse.Namespace):
         return trainer.env_name, trainer.actor, trainer.cfg.n_skills, args.horizon
     from safetensors.torch import load_file
 
-    from torchrl_flair.datasets import dataset_path, load_dataset, provenance
+    from torchrl_flair.datasets import dataset_path, load_dataset
     from torchrl_flair.envs import make_env
 
     demos = load_dataset(args.set)
     if demos.metadata.get("source") != "diayn":
         raise SystemExit(f"{args.set} is not a DIAYN set (source {demos.metadata.get('source')!r})")
-    n_skills = int(demos.metadata.get("n_skills", len(demos)))
+    # the actor's sizes follow from its weights: [hidden..., out] x [obs_dim + n_skills, ...]
+    state = load_file(str(dataset_path(args.set) / "policy.safetensors"))
+    layers = sorted((int(k.split(".")[-2]), v) for k, v in state.items() if k.endswith("weight"))
+    weights = [v for _, v in layers]
+    obs_dim = int(demos[0]["observation"].shape[-1])
+    n_skills = int(weights[0].shape[1]) - obs_dim
     if demos.metadata.get("skills", list(range(n_skills))) != list(range(n_skills)):
         raise SystemExit(f"{args.set} keeps a selection of skills; pass --checkpoint instead")
-    hidden = provenance(args.set)["policy"].rsplit("[", 1)[1].split("]")[0]
     env_name = str(demos.env_name)
     spec = make_env(env_name, num_envs=1, batched=True).action_spec_unbatched
-    obs_dim = int(demos[0]["observation"].shape[-1])
-    actor = make_skill_actor(obs_dim, n_skills, spec, [int(h) for h in hidden.split(",")])
-    actor.load_state_dict(load_file(str(dataset_path(args.set) / "policy.safetensors")))
+    actor = make_skill_actor(obs_dim, n_skills, spec, [int(w.shape[0]) for w in weights[:-1]])
+    actor.load_state_dict(state)
     return env_name, actor, n_skills, int(demos.horizon)
 
 
