@@ -3,7 +3,7 @@
 For every demonstration a finished FLAIR run explained by a mixture, AIRL (the run's own AIRL
 config and seed rule) is trained from scratch on that demonstration and scored every
 ``--every`` iterations with the learner's own candidate protocol
-(:meth:`FLAIR._score <torchrl_flair.learner.FLAIR>`: ``search.mix_repeats`` rollouts of T
+(:meth:`FLAIR.score_policy <torchrl_flair.learner.FLAIR>`: ``search.mix_repeats`` rollouts of T
 steps pooled, the search's k-NN KL). The first evaluation whose KL is at most the mixture's KL
 gives the episodes AIRL needed to model the demonstration as well as FLAIR did (training
 episodes up to that iteration; evaluation rollouts are not counted for either side). FLAIR's
@@ -41,7 +41,7 @@ def airl_episodes_to_match(learner, demo, target: float, *, seed: int, every: in
     history = []
     for it in range(every, limit + 1, every):
         trainer.train(it)
-        kl = learner._score(demo, trainer.eval_policy, seed=seed + it)
+        kl = learner.score_policy(demo, trainer.eval_policy, seed=seed + it)
         history.append({"iteration": it, "episodes": it * cfg.ppo.num_envs, "kl": kl})
         print(f"    AIRL iteration {it}: KL {kl:.4g} (target {target:.4g})", flush=True)
         if kl <= target:

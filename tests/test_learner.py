@@ -163,6 +163,36 @@ def test_action_fit_seeds_the_search_from_two_strategies_on():
     assert one.seed != two.seed  # a seed per demonstration
 
 
+def test_joint_action_fit_uses_every_demonstration_so_far(monkeypatch):
+    """action_fit="joint": the strategies' own demonstrations as anchors and the earlier
+    mixtures with their rows; the learner's policies are left as they were."""
+    import torchrl_flair.mixture.joint_fit as jf
+
+    seen = []
+    real = jf.joint_mixture_fit
+
+    def spy(demo, bank, anchors, mixtures=(), **kw):
+        seen.append((len(bank), len(anchors), [len(r) for _, r in mixtures]))
+        return real(demo, bank, anchors, mixtures, **kw)
+
+    monkeypatch.setattr(jf, "joint_mixture_fit", spy)
+    s = Script(mixtures=[(2.0, [1.0]), (0.5, [0.5, 0.5]), (0.5, [0.2, 0.8])], new=[4.0, 1.0])
+    cfg = FLAIRConfig(start_msrd=5, action_fit="joint", joint_fit={"steps": 5, "batch": 64},
+                      msrd=tiny_msrd())  # fmt: skip
+    learner = s.learner(cfg)
+    for d in stream(4):
+        before = {k: v.clone() for k, v in learner.policies.state_dict().items()}
+        learner.observe(d)
+    assert seen == [(2, 2, []), (2, 2, [2])]  # demo 2: no mixture yet; demo 3: demo 2's row
+    after = learner.policies.state_dict()
+    assert all(torch.equal(before[k], after[k]) for k in before)  # demo 3 was a mixture
+    fitted = learner.decisions[3].metrics["action_fit_weights"]
+    assert torch.allclose(s.search_calls[2]["config"].strategy.start, torch.tensor(fitted))
+    assert FLAIRConfig.from_dict(cfg.to_dict()) == cfg
+    with pytest.raises(ValueError, match="action_fit must be one of"):
+        FLAIRConfig(action_fit="both")
+
+
 def test_msrd_runs_once_start_msrd_strategies_exist():
     s = Script(mixtures=[(2.0, [1.0]), (2.0, [0.25, 0.75]), (2.0, [0.0, 1.0])],
                new=[4.0, 1.5, 3.0, 1.0])  # fmt: skip

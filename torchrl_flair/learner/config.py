@@ -8,9 +8,13 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 from torchrl_flair.mixture.config import MixtureSearchConfig
+from torchrl_flair.mixture.joint_fit import JointFitConfig
 from torchrl_flair.training.config import AIRLConfig, MSRDConfig
 
-__all__ = ["MSRD_AFTER", "TRAIN_CANDIDATE", "FLAIRConfig"]
+__all__ = ["ACTION_FITS", "MSRD_AFTER", "TRAIN_CANDIDATE", "FLAIRConfig"]
+
+#: How the action fit explains a demonstration: the weights alone, or weights and prototypes.
+ACTION_FITS = ("weights", "joint")
 
 #: When the AIRL candidate is trained: only when the best mixture misses ε, or always.
 TRAIN_CANDIDATE = ("when_needed", "always")
@@ -56,7 +60,17 @@ class FLAIRConfig:
             checkpoints written into ``run_dir``.
         eval_episodes: rollouts per demonstration for the per-demonstration metrics recorded in
             each :class:`~torchrl_flair.learner.Decision` (``0``: off).
-        action_fit_steps: Adam steps of the action fit.
+        action_fit_steps: Adam steps of the action fit (``action_fit="weights"``).
+        action_fit: ``"weights"`` (default):
+            :func:`~torchrl_flair.mixture.fit_mixture_weights`, the weights under the
+            prototypes as they are. ``"joint"``:
+            :func:`~torchrl_flair.mixture.joint_mixture_fit`, the weights with copies of the
+            prototypes refined on every demonstration so far (their own ones as anchors, the
+            earlier mixtures with their rows) — it corrects the prototypes' extrapolation to
+            the states between their own demonstrations (on ``ip_stream`` the worst mixture
+            weight L1 0.37 → 0.16, ``benchmarks/RESULTS.md``) at ~10 CPU s per demonstration.
+            The learner's policies are never changed by it.
+        joint_fit: the :class:`~torchrl_flair.mixture.JointFitConfig` of the joint fit.
 
     Examples:
         >>> from torchrl_flair.learner import FLAIRConfig
@@ -80,6 +94,8 @@ class FLAIRConfig:
     checkpoint_every: int = 10
     eval_episodes: int = 0
     action_fit_steps: int = 1500
+    action_fit: str = "weights"
+    joint_fit: JointFitConfig = field(default_factory=JointFitConfig)
 
     def __post_init__(self) -> None:
         if isinstance(self.airl, dict):
@@ -88,10 +104,13 @@ class FLAIRConfig:
             self.msrd = MSRDConfig.from_dict(self.msrd)
         if isinstance(self.search, dict):
             self.search = MixtureSearchConfig.from_dict(self.search)
+        if isinstance(self.joint_fit, dict):
+            self.joint_fit = JointFitConfig.from_dict(self.joint_fit)
         for name, cls in (
             ("airl", AIRLConfig),
             ("msrd", MSRDConfig),
             ("search", MixtureSearchConfig),
+            ("joint_fit", JointFitConfig),
         ):
             if not isinstance(getattr(self, name), cls):
                 raise TypeError(
@@ -121,6 +140,10 @@ class FLAIRConfig:
                 f"FLAIRConfig.train_candidate must be one of {TRAIN_CANDIDATE}, got "
                 f"{self.train_candidate!r}"
             )
+        if self.action_fit not in ACTION_FITS:
+            raise ValueError(
+                f"FLAIRConfig.action_fit must be one of {ACTION_FITS}, got {self.action_fit!r}"
+            )
         if self.msrd_after not in MSRD_AFTER:
             raise ValueError(
                 f"FLAIRConfig.msrd_after must be one of {MSRD_AFTER}, got {self.msrd_after!r}"
@@ -142,6 +165,7 @@ class FLAIRConfig:
         out["airl"] = self.airl.to_dict()
         out["msrd"] = self.msrd.to_dict()
         out["search"] = self.search.to_dict()
+        out["joint_fit"] = self.joint_fit.to_dict()
         return out
 
     @classmethod

@@ -149,7 +149,7 @@ class FLAIR(_Pieces, _Progress, _MSRDPhase):
             )
         self._search_fn = search_fn or self._search
         self._airl_fn = airl_fn or self._train_airl
-        self._kl_fn = kl_fn or self._score
+        self._kl_fn = kl_fn or self.score_policy
         self.obs_dim, self.act_dim = self.env_source.dims()
         torch.manual_seed(self.seed)
         self.policies = PolicyBank(template=self._template()).requires_grad_(False)

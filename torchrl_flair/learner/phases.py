@@ -1,7 +1,7 @@
 """The replaceable pieces the learner composes: a trained :class:`Candidate` and the call
 signatures of the search, AIRL and scoring functions (the seams tests and other back ends use).
 
-The defaults (:meth:`FLAIR._search`, :meth:`FLAIR._train_airl`, :meth:`FLAIR._score`) wrap
+The defaults (:meth:`FLAIR._search`, :meth:`FLAIR._train_airl`, :meth:`FLAIR.score_policy`) wrap
 :func:`~torchrl_flair.mixture.optimize_mixture`, :class:`~torchrl_flair.training.AIRLTrainer`
 and the search's own rollout + k-NN protocol.
 """

@@ -25,7 +25,7 @@ from torchrl_flair.modules.policy_bank import PolicyBank
 from torchrl_flair.training.config import AIRLConfig
 
 # seed streams of the per-demonstration pieces
-STREAM_AIRL, STREAM_SEARCH, STREAM_SCORE, STREAM_MSRD, STREAM_EVAL = 1, 2, 3, 4, 5
+STREAM_AIRL, STREAM_SEARCH, STREAM_SCORE, STREAM_MSRD, STREAM_EVAL, STREAM_FIT = 1, 2, 3, 4, 5, 6
 
 
 class _Pieces:
@@ -93,10 +93,28 @@ class _Pieces:
         cfg = self.config.search
         return int(cfg.horizon if cfg.horizon is not None else demonstration.batch_size[-1])
 
-    def _score(self, demonstration: TensorDictBase, policy: nn.Module, *, seed: int) -> float:
-        """The candidate's KL: ``mix_repeats`` rollouts pooled, the search's rollout and
+    def score_policy(
+        self, demonstration: TensorDictBase, policy: nn.Module, *, seed: int = 0
+    ) -> float:
+        """The KL of ``policy`` to ``demonstration`` by the learner's candidate protocol.
+
+        ``search.mix_repeats`` rollouts of T steps pooled, with the search's rollout and
         estimator (:class:`~torchrl_flair.mixture.BatchedMixtureRollout`,
-        :func:`~torchrl_flair.divergence.demo_rollout_kl`, k and metric of the search)."""
+        :func:`~torchrl_flair.divergence.demo_rollout_kl`, the search's k): the number the
+        learner compares with the mixture's KL when it decides, so a policy trained outside the
+        learner (a baseline, an AIRL run on the same demonstration) can be scored exactly as the
+        learner's own candidates are.
+
+        Args:
+            demonstration: TensorDict ``[R, T]`` with ``observation``.
+            policy: a prototype of the learner's bank class (``obs -> (loc, scale)``).
+
+        Keyword Args:
+            seed: seeds the rollouts (same seed, same KL).
+
+        Returns:
+            The KL estimate (nats).
+        """
         from torchrl_flair.divergence import demo_rollout_kl
         from torchrl_flair.mixture.search import BatchedMixtureRollout
 
@@ -128,7 +146,10 @@ class _Pieces:
         if cfg.use_action_fit and self.num_strategies >= 2 and "action" in demonstration.keys():
             from torchrl_flair.mixture.action_fit import fit_mixture_weights
 
-            fit = fit_mixture_weights(demonstration, self.policies, steps=cfg.action_fit_steps)
+            if cfg.action_fit == "joint":
+                fit = self._joint_fit(demonstration, index)
+            else:
+                fit = fit_mixture_weights(demonstration, self.policies, steps=cfg.action_fit_steps)
             then = search.strategy
             if isinstance(then, str) and then == LikelihoodStrategy.name:
                 then = GaussianProcessStrategy()
@@ -136,3 +157,20 @@ class _Pieces:
                 search, strategy=LikelihoodStrategy(fit.weights, then=make_strategy(then))
             )
         return search, fit
+
+    def _joint_fit(self, demonstration: TensorDictBase, index: int):
+        """:func:`~torchrl_flair.mixture.joint_mixture_fit` on every demonstration so far: each
+        strategy's own demonstration as its anchor, the mixture ones with their rows."""
+        from torchrl_flair.mixture.joint_fit import joint_mixture_fit
+
+        own = set(self._strategy_demos)
+        mixtures = [(d, self._rows[j]) for j, d in enumerate(self._demos) if j not in own
+                    and "action" in d.keys()]  # fmt: skip
+        return joint_mixture_fit(
+            demonstration,
+            self.policies,
+            [self._demos[j] for j in self._strategy_demos],
+            mixtures,
+            config=self.config.joint_fit,
+            seed=self._seed_for(index, STREAM_FIT),
+        )

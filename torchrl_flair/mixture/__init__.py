@@ -7,11 +7,12 @@ checkpoint; :class:`MixtureSearchConfig` holds its settings; strategies
 pick the candidates; :class:`BatchedMixtureRollout` is the
 default, replaceable rollout factory; :class:`KLProcessPool` shares a round's KL estimates with
 worker processes; :func:`fit_mixture_weights` fits the weights to the demonstration's actions
-instead (no rollouts).
+instead (no rollouts) and :func:`joint_mixture_fit` refines copies of the prototypes with them.
 """
 
 from torchrl_flair.mixture.action_fit import ActionFit, action_sum_log_prob, fit_mixture_weights
 from torchrl_flair.mixture.config import MixtureSearchConfig
+from torchrl_flair.mixture.joint_fit import JointFit, JointFitConfig, joint_mixture_fit
 from torchrl_flair.mixture.kl_pool import KLProcessPool
 from torchrl_flair.mixture.result import RESULT_FORMAT, MixtureCandidate, MixtureResult
 from torchrl_flair.mixture.search import BatchedMixtureRollout, MixtureRollout, optimize_mixture
@@ -33,6 +34,8 @@ __all__ = [
     "BatchedMixtureRollout",
     "DirichletCEMStrategy",
     "GaussianProcessStrategy",
+    "JointFit",
+    "JointFitConfig",
     "KLProcessPool",
     "LikelihoodStrategy",
     "MixtureCandidate",
@@ -43,6 +46,7 @@ __all__ = [
     "SearchStrategy",
     "action_sum_log_prob",
     "fit_mixture_weights",
+    "joint_mixture_fit",
     "make_strategy",
     "optimize_mixture",
     "round_generator",

@@ -30,6 +30,14 @@ flair:
   checkpoint_every: 10
   eval_episodes: 0     # per-decision evaluation rollouts (0: off; the run evaluates at the end)
   action_fit_steps: 1500
+  action_fit: weights  # or joint: weights and prototype copies (slower; measured on ip_stream)
+  joint_fit:          # torchrl_flair.mixture.JointFitConfig
+    steps: 1500
+    lr: 0.0003
+    weight_lr: 0.05
+    anchor: 1.0
+    batch: 1024
+    max_mixtures: 10
   search:             # torchrl_flair.mixture.MixtureSearchConfig
     epsilon: ${flair.epsilon}
     max_episodes: 150 # GP search: matches the reference search's final KL at 60-75 episodes

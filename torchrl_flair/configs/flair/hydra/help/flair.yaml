@@ -56,6 +56,9 @@ template: |-
                        checkpoints of the learner
   flair.eval_episodes  rollouts of a per-decision evaluation stored in each decision (0: off)
   flair.action_fit_steps  Adam steps of the action-likelihood fit of the weights
+  flair.action_fit     weights: fit the weights under the prototypes as they are; joint: fit
+                       them with copies of the prototypes refined on all demonstrations so far
+  flair.joint_fit.*    the joint fit: steps, lr, weight_lr, anchor, batch, max_mixtures
   flair.search.epsilon the search's early stop: stop as soon as a mixture's KL is below it
   flair.search.max_episodes  episode budget of one mixture search (must cover M one-hots)
   flair.search.mix_repeats   rollouts per candidate weight vector (Garage 3, rllab 1)

@@ -1,0 +1,218 @@
+"""FLAIR against AIRL on every demonstration, the paper's protocol (Table 1 / Q5 "sample
+efficiency") on a finished FLAIR run.
+
+For every demonstration of the run's stream, AIRL is trained from scratch on that
+demonstration alone with the run's own AIRL config and the learner's seed rule for the
+demonstration (so on the demonstrations where FLAIR created a strategy, this AIRL run *is*
+FLAIR's candidate, bitwise). Both sides are then measured the same way:
+
+* **decision KL** — :meth:`FLAIR.score_policy <torchrl_flair.learner.FLAIR>` (the learner's
+  candidate protocol: ``search.mix_repeats`` rollouts pooled, k-NN KL). For FLAIR the KL it
+  kept when it decided (mixture or new strategy).
+* **evaluation** — :func:`torchrl_flair.metrics.evaluate` with the run's evaluation episodes and
+  seed (10 rollouts of exactly T steps): mean env return and mean per-rollout KL. For FLAIR the
+  run's ``metrics.json`` (the final learner: after the last MSRD phase).
+* **episodes** — env episodes spent on the demonstration: FLAIR's over all its phases for that
+  demonstration (action fit, search, AIRL candidate, MSRD), AIRL's training episodes plus the
+  scoring rollouts, as the learner counts a candidate's.
+
+AIRL results are cached per demonstration (``--cache``, default ``RUN/airl_baseline/``), so an
+interrupted benchmark continues where it stopped and ``--workers`` processes can share the
+demonstrations.
+
+Examples:
+    cd benchmarks && ../.venv/bin/python flair_vs_airl.py ../runs/flair/ip_diayn/seed0 \\
+        --workers 2 --json results/flair_vs_airl_ip_diayn_seed0.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+os.environ.setdefault("RL_WARNINGS", "0")
+os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
+
+from _common import command_line, machine_info
+
+
+def _load(run_dir: Path):
+    from torchrl_flair.learner import FLAIR
+    from torchrl_flair.recipe import load_demonstrations
+
+    stream = json.loads((run_dir / "stream.json").read_text())
+    demos = load_demonstrations(stream["path"], env=stream.get("env"))
+    order = stream.get("order") or list(range(len(demos)))
+    learner = FLAIR.load(run_dir / "checkpoint.pt", progress=False)
+    return learner, [demos[i] for i in order], stream
+
+
+def airl_on_demo(run_dir: str, index: int, episodes: int, eval_seed: int) -> dict:
+    """Trains and measures AIRL on the stream's ``index``-th demonstration (one process)."""
+    import torch
+
+    from torchrl_flair.learner.pieces import STREAM_AIRL, STREAM_SCORE
+    from torchrl_flair.metrics import evaluate
+    from torchrl_flair.modules import PolicyBank
+
+    torch.set_num_threads(1)
+    learner, demos, _ = _load(Path(run_dir))
+    demo = demos[index]
+    start = time.process_time()
+    torch.manual_seed(learner._seed_for(index, STREAM_AIRL))
+    candidate = learner._train_airl(
+        demo, learner.config.airl, seed=learner._seed_for(index, STREAM_AIRL), progress=False
+    )
+    kl = learner.score_policy(demo, candidate.policy, seed=learner._seed_for(index, STREAM_SCORE))
+    table = evaluate(
+        PolicyBank([candidate.policy]), torch.ones(1, 1), [demo], learner.env_name,
+        episodes=episodes, seed=eval_seed,
+    )  # fmt: skip
+    return {
+        "demo": index,
+        "decision_kl": kl,
+        "return": float(table["return"][0]),
+        "kl": float(table["kl"][0]),
+        "episodes": int(candidate.episodes) + learner.config.search.mix_repeats,
+        "cpu_seconds": round(time.process_time() - start, 1),
+    }
+
+
+def _cached(cache: Path, index: int) -> dict | None:
+    path = cache / f"demo{index}.json"
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def run_airl(args: argparse.Namespace, n: int, episodes: int, eval_seed: int) -> list[dict]:
+    cache = Path(args.cache)
+    cache.mkdir(parents=True, exist_ok=True)
+    todo = [i for i in range(n) if _cached(cache, i) is None]
+    print(f"AIRL on {len(todo)} of {n} demonstrations ({n - len(todo)} cached in {cache})")
+
+    def keep(row: dict) -> None:
+        tmp = cache / f".demo{row['demo']}.json.tmp"
+        tmp.write_text(json.dumps(row, indent=1))
+        tmp.replace(cache / f"demo{row['demo']}.json")
+        print(f"  demo {row['demo']}: AIRL decision KL {row['decision_kl']:.3g}, return "
+              f"{row['return']:.4g}, {row['episodes']} episodes, {row['cpu_seconds']} CPU s",
+              flush=True)  # fmt: skip
+
+    if args.workers <= 1:
+        for i in todo:
+            keep(airl_on_demo(args.run, i, episodes, eval_seed))
+    else:
+        with ProcessPoolExecutor(args.workers) as pool:
+            futures = [pool.submit(airl_on_demo, args.run, i, episodes, eval_seed) for i in todo]
+            for f in futures:
+                keep(f.result())
+    return [_cached(cache, i) for i in range(n)]
+
+
+def flair_rows(run_dir: Path) -> list[dict]:
+    from torchrl_flair.report import read_decisions
+
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    per_demo = {int(r["demo"]): r for r in metrics["per_demo"]}
+    rows = []
+    for j, d in enumerate(read_decisions(run_dir / "decisions.jsonl")):
+        kept = d["mixture_kl"] if d["kind"] == "mixture" else d["new_strategy_kl"]
+        m = per_demo.get(int(d.get("demo", j)), {})
+        rows.append({
+            "demo": j, "kind": d["kind"], "decision_kl": kept, "kl_floor": d.get("kl_floor"),
+            "return": m.get("return"), "kl": m.get("kl"), "demo_return": m.get("demo_return"),
+            "episodes": int(sum((d.get("episodes") or {}).values())),
+        })  # fmt: skip
+    return rows
+
+
+def _g(x: float | None, fmt: str = ".3g") -> str:
+    return "–" if x is None or not math.isfinite(x) else format(x, fmt)
+
+
+def markdown(flair: list[dict], airl: list[dict]) -> str:
+    lines = [
+        "| demo | FLAIR decision | FLAIR KL | AIRL KL | floor | FLAIR eval KL | AIRL eval KL "
+        "| demo return | FLAIR return | AIRL return | FLAIR episodes | AIRL episodes |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for f, a in zip(flair, airl, strict=True):
+        lines.append(
+            f"| {f['demo']} | {f['kind'].replace('_', ' ')} | {_g(f['decision_kl'])} | "
+            f"{_g(a['decision_kl'])} | {_g(f['kl_floor'])} | {_g(f['kl'])} | {_g(a['kl'])} | "
+            f"{_g(f['demo_return'], '.4g')} | {_g(f['return'], '.4g')} | "
+            f"{_g(a['return'], '.4g')} | {f['episodes']} | {a['episodes']} |"
+        )
+    summary = summarize(flair, airl)
+    lines += [
+        "",
+        f"Strategies learned: {summary['strategies']} of {len(flair)} demonstrations. Episodes: "
+        f"FLAIR {summary['flair_episodes']}, AIRL on every demonstration "
+        f"{summary['airl_episodes']} → **{summary['fewer']:.1%} fewer**. Mean decision KL FLAIR "
+        f"{summary['flair_kl']:.3g} vs AIRL {summary['airl_kl']:.3g}; FLAIR's KL ≤ AIRL's on "
+        f"{summary['flair_kl_le']} of {len(flair)}; mean eval KL {summary['flair_eval_kl']:.3g} "
+        f"vs {summary['airl_eval_kl']:.3g}.",
+    ]
+    return "\n".join(lines)
+
+
+def summarize(flair: list[dict], airl: list[dict]) -> dict:
+    def mean(rows: list[dict], key: str) -> float:
+        vals = [r[key] for r in rows if r.get(key) is not None]
+        return sum(vals) / len(vals) if vals else math.nan
+
+    fe, ae = sum(r["episodes"] for r in flair), sum(r["episodes"] for r in airl)
+    return {
+        "strategies": sum(r["kind"] == "new_strategy" for r in flair),
+        "flair_episodes": fe,
+        "airl_episodes": ae,
+        "fewer": 1.0 - fe / ae,
+        "flair_kl": mean(flair, "decision_kl"),
+        "airl_kl": mean(airl, "decision_kl"),
+        "flair_kl_le": sum(f["decision_kl"] <= a["decision_kl"] for f, a in zip(flair, airl)),
+        "flair_eval_kl": mean(flair, "kl"),
+        "airl_eval_kl": mean(airl, "kl"),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("run", help="a FLAIR run folder (flair run / recipes/flair.py)")
+    parser.add_argument("--workers", type=int, default=1, help="AIRL processes (1 thread each)")
+    parser.add_argument("--cache", default=None, help="per-demo AIRL results (RUN/airl_baseline)")
+    parser.add_argument("--airl-only", action="store_true", help="train the AIRL side only")
+    parser.add_argument("--json", default=None)
+    args = parser.parse_args()
+    run_dir = Path(args.run)
+    args.cache = args.cache or str(run_dir / "airl_baseline")
+    import yaml
+
+    cfg = yaml.safe_load((run_dir / ".hydra" / "config.yaml").read_text())
+    ev = cfg.get("evaluation", {})
+    n = len(json.loads((run_dir / "stream.json").read_text()).get("order") or [])
+    airl = run_airl(args, n, int(ev.get("episodes", 10)), int(ev.get("seed", 0)))
+    if args.airl_only:
+        return
+    flair = flair_rows(run_dir)
+    text = markdown(flair, airl)
+    print(text)
+    if args.json:
+        out = {
+            "command": command_line(),
+            "machine": machine_info(),
+            "run": str(run_dir),
+            "flair": flair,
+            "airl": airl,
+            "summary": summarize(flair, airl),
+            "markdown": text,
+        }
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
