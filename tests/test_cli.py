@@ -425,6 +425,7 @@ def _tiny(stream: Path, out: Path) -> list[str]:
         "report=true",
         "evaluation.episodes=1",
         "flair.action_fit_steps=10",
+        "flair.joint_fit.steps=5",
         "flair.search.max_episodes=6",
         "flair.search.num_envs=6",
         "flair.airl.iterations=1",

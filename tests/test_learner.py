@@ -193,6 +193,20 @@ def test_joint_action_fit_uses_every_demonstration_so_far(monkeypatch):
         FLAIRConfig(action_fit="both")
 
 
+def test_search_stop_floor_lowers_the_search_stop_but_not_the_decision():
+    s = Script(mixtures=[(6.0, [1.0]), (0.9, [0.5, 0.5])], new=[4.0, 1.0])
+    learner = s.learner(FLAIRConfig(epsilon=5.0, start_msrd=5, search_stop_floor=2.0,
+                                    use_action_fit=False, msrd=tiny_msrd()))  # fmt: skip
+    for d in stream(3):
+        learner.observe(d)
+    floor = learner.decisions[2].kl_floor
+    assert floor is not None and 2 * floor < 5.0
+    assert s.search_calls[1]["config"].epsilon == pytest.approx(2 * floor)
+    assert learner.decisions[2].kind == "mixture"  # 0.9 <= ε still explains it
+    with pytest.raises(ValueError, match="search_stop_floor"):
+        FLAIRConfig(search_stop_floor=0.0)
+
+
 def test_msrd_runs_once_start_msrd_strategies_exist():
     s = Script(mixtures=[(2.0, [1.0]), (2.0, [0.25, 0.75]), (2.0, [0.0, 1.0])],
                new=[4.0, 1.5, 3.0, 1.0])  # fmt: skip

@@ -71,6 +71,13 @@ class FLAIRConfig:
             weight L1 0.37 → 0.16, ``benchmarks/RESULTS.md``) at ~10 CPU s per demonstration.
             The learner's policies are never changed by it.
         joint_fit: the :class:`~torchrl_flair.mixture.JointFitConfig` of the joint fit.
+        search_stop_floor: ``None`` (default; Algorithm 1): the search stops as soon as a
+            mixture's KL is at most ε. A number c: it stops at ``min(ε, c × floor)`` instead,
+            with the demonstration's own noise floor (one trajectory held out; ε when there is
+            none), so a mixture that meets ε early but is still far from what the data allow
+            is searched further within ``search.max_episodes``. The decision still compares
+            the best KL with ε. (On ``ip_stream`` with the joint fit, one seed accepted a
+            mixture at 3.3× its floor at the first round with ``None``.)
 
     Examples:
         >>> from torchrl_flair.learner import FLAIRConfig
@@ -96,6 +103,7 @@ class FLAIRConfig:
     action_fit_steps: int = 1500
     action_fit: str = "weights"
     joint_fit: JointFitConfig = field(default_factory=JointFitConfig)
+    search_stop_floor: float | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.airl, dict):
@@ -139,6 +147,12 @@ class FLAIRConfig:
             raise ValueError(
                 f"FLAIRConfig.train_candidate must be one of {TRAIN_CANDIDATE}, got "
                 f"{self.train_candidate!r}"
+            )
+        c = self.search_stop_floor
+        if c is not None and (isinstance(c, bool) or not isinstance(c, int | float)
+                              or not math.isfinite(float(c)) or c <= 0):  # fmt: skip
+            raise ValueError(
+                f"FLAIRConfig.search_stop_floor must be None or a positive number, got {c!r}"
             )
         if self.action_fit not in ACTION_FITS:
             raise ValueError(

@@ -269,7 +269,7 @@ class FLAIR(_Pieces, _Progress, _MSRDPhase):
         weights: Tensor | None = None
         if self.num_strategies > 0:
             mixture_kl, weights, episodes["search"], steps["search"] = self._mixture_phase(
-                demo, index, metrics
+                demo, index, metrics, floor
             )
             torch.manual_seed(self._seed_for(index, STREAM_AIRL))  # independent of the search
         meets = mixture_kl is not None and mixture_kl <= cfg.epsilon
@@ -328,11 +328,11 @@ class FLAIR(_Pieces, _Progress, _MSRDPhase):
         return decision
 
     def _mixture_phase(
-        self, demo: TensorDictBase, index: int, metrics: dict[str, Any]
+        self, demo: TensorDictBase, index: int, metrics: dict[str, Any], floor: float | None
     ) -> tuple[float, Tensor, int, int]:
         """Action fit and KL search (continued from ``run_dir/progress.pt`` when a run stopped
         during it); returns ``(KL, weights [M], episodes, env steps)``."""
-        search_cfg, fit = self._search_config(demo, index)
+        search_cfg, fit = self._search_config(demo, index, floor)
         if fit is not None:
             metrics["action_fit_weights"] = [float(w) for w in fit.weights]
             metrics["action_fit_log_likelihood"] = fit.log_likelihood

@@ -135,12 +135,17 @@ class _Pieces:
         kl = demo_rollout_kl(demonstration["observation"], states, k=cfg.k, mask=mask)
         return float(kl)
 
-    def _search_config(self, demonstration: TensorDictBase, index: int) -> tuple:
-        """This demonstration's search config (seed, strategy seeded by the action fit) and
-        the action fit's record (or ``None``)."""
+    def _search_config(
+        self, demonstration: TensorDictBase, index: int, floor: float | None = None
+    ) -> tuple:
+        """This demonstration's search config (seed, early stop, strategy seeded by the action
+        fit) and the action fit's record (or ``None``)."""
         cfg = self.config
+        stop = cfg.epsilon
+        if cfg.search_stop_floor is not None and floor is not None and floor > 0:
+            stop = min(stop, cfg.search_stop_floor * floor)
         search = dataclasses.replace(
-            cfg.search, epsilon=cfg.epsilon, seed=self._seed_for(index, STREAM_SEARCH)
+            cfg.search, epsilon=stop, seed=self._seed_for(index, STREAM_SEARCH)
         )
         fit = None
         if cfg.use_action_fit and self.num_strategies >= 2 and "action" in demonstration.keys():

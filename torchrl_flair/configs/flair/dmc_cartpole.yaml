@@ -38,6 +38,7 @@ flair:
     anchor: 1.0
     batch: 1024
     max_mixtures: 10
+  search_stop_floor: null  # or c: the search stops at min(eps, c x the demo's noise floor)
   search:             # torchrl_flair.mixture.MixtureSearchConfig
     epsilon: ${flair.epsilon}
     max_episodes: 150 # GP search: matches the reference search's final KL at 60-75 episodes

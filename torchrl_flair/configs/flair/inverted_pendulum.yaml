@@ -39,6 +39,7 @@ flair:
     anchor: 1.0
     batch: 1024
     max_mixtures: 10
+  search_stop_floor: 2.0   # search on until KL <= min(eps, 2 x floor) (150 episodes at most)
   search:             # torchrl_flair.mixture.MixtureSearchConfig
     epsilon: ${flair.epsilon}
     max_episodes: 150 # GP search: matches the reference search's final KL at 60-75 episodes

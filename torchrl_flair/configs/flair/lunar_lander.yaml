@@ -38,6 +38,7 @@ flair:
     anchor: 1.0
     batch: 1024
     max_mixtures: 10
+  search_stop_floor: null  # or c: the search stops at min(eps, c x the demo's noise floor)
   search:             # torchrl_flair.mixture.MixtureSearchConfig
     epsilon: ${flair.epsilon}
     max_episodes: 2700  # the reference: 900 random weights x 3 repeats

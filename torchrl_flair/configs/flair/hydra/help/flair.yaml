@@ -59,6 +59,7 @@ template: |-
   flair.action_fit     weights: fit the weights under the prototypes as they are; joint: fit
                        them with copies of the prototypes refined on all demonstrations so far
   flair.joint_fit.*    the joint fit: steps, lr, weight_lr, anchor, batch, max_mixtures
+  flair.search_stop_floor  null: the search stops at ε; c: at min(ε, c × the demo's floor)
   flair.search.epsilon the search's early stop: stop as soon as a mixture's KL is below it
   flair.search.max_episodes  episode budget of one mixture search (must cover M one-hots)
   flair.search.mix_repeats   rollouts per candidate weight vector (Garage 3, rllab 1)
