@@ -64,3 +64,17 @@ def tiny_config():
         return AIRLConfig(**base)
 
     return make
+
+
+def leaf_keys(node: dict, prefix: str = "") -> list[str]:
+    """The dotted leaf keys of a recipe config mapping (``hydra`` and ``defaults`` left out):
+    what a recipe's ``--help`` must describe."""
+    keys = []
+    for key, value in node.items():
+        if key in ("hydra", "defaults"):
+            continue
+        if isinstance(value, dict):
+            keys += leaf_keys(value, f"{prefix}{key}.")
+        else:
+            keys.append(f"{prefix}{key}")
+    return keys

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from conftest import leaf_keys
 
 import torchrl_flair
 from torchrl_flair.cli import build_parser, dataset_rows, main
@@ -122,25 +123,13 @@ def test_run_help_lists_configs_and_every_knob(capsys):
     assert "flair.epsilon" in text and "stream.order" in text
 
 
-def _leaf_keys(node: dict, prefix: str = "") -> list[str]:
-    keys = []
-    for key, value in node.items():
-        if key in ("hydra", "defaults"):
-            continue
-        if isinstance(value, dict):
-            keys += _leaf_keys(value, f"{prefix}{key}.")
-        else:
-            keys.append(f"{prefix}{key}")
-    return keys
-
-
 @pytest.mark.parametrize("config", CONFIGS)
 def test_help_describes_every_knob(config):
     help_cfg = yaml.safe_load((CONFIG_DIR / "hydra" / "help" / "flair.yaml").read_text())
     knobs = help_cfg["template"].split("== Knobs ==")[1].split("== Current config ==")[0]
     described = {line.split()[0] for line in knobs.splitlines() if re.match(r"^\S", line)}
     sections = {d[:-1] for d in described if d.endswith(".*")}
-    keys = _leaf_keys(yaml.safe_load((CONFIG_DIR / f"{config}.yaml").read_text()))
+    keys = leaf_keys(yaml.safe_load((CONFIG_DIR / f"{config}.yaml").read_text()))
     missing = [k for k in keys if k not in described and not any(k.startswith(s) for s in sections)]
     assert not missing, f"knobs of {config}.yaml not described in hydra/help/flair.yaml: {missing}"
 

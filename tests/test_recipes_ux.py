@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from conftest import leaf_keys
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "recipes" / "config" / "airl"
@@ -24,18 +25,6 @@ TINY = [
     "airl.ppo.epochs=2",
     "progress=false",
 ]
-
-
-def _leaf_keys(node: dict, prefix: str = "") -> list[str]:
-    keys = []
-    for key, value in node.items():
-        if key in ("hydra", "defaults"):
-            continue
-        if isinstance(value, dict):
-            keys += _leaf_keys(value, f"{prefix}{key}.")
-        else:
-            keys.append(f"{prefix}{key}")
-    return keys
 
 
 def _recipe(*args: str, timeout: int = 300) -> subprocess.CompletedProcess:
@@ -56,7 +45,7 @@ def test_help_describes_every_knob(config):
     assert "== Knobs ==" in text and "== Current config ==" in text
     knobs = text.split("== Knobs ==")[1].split("== Current config ==")[0]
     described = {line.split()[0] for line in knobs.splitlines() if re.match(r"^\S", line)}
-    keys = _leaf_keys(yaml.safe_load((CONFIGS / f"{config}.yaml").read_text()))
+    keys = leaf_keys(yaml.safe_load((CONFIGS / f"{config}.yaml").read_text()))
     missing = [k for k in keys if k not in described]
     assert not missing, f"--help does not describe {missing}"
     # and the current values follow: this config's env
