@@ -3,8 +3,9 @@ efficiency") on a finished FLAIR run.
 
 For every demonstration of the run's stream, AIRL is trained from scratch on that
 demonstration alone with the run's own AIRL config and the learner's seed rule for the
-demonstration (so on the demonstrations where FLAIR created a strategy, this AIRL run *is*
-FLAIR's candidate, bitwise). Both sides are then measured the same way:
+demonstration (so wherever FLAIR trained a candidate, this AIRL run is that candidate: same
+seed, config and demonstration; measured equal KLs on ``ip_diayn``). Both sides are then
+measured the same way:
 
 * **decision KL** — :meth:`FLAIR.score_policy <torchrl_flair.learner.FLAIR>` (the learner's
   candidate protocol: ``search.mix_repeats`` rollouts pooled, k-NN KL). For FLAIR the KL it
@@ -41,15 +42,30 @@ os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
 from _common import command_line, machine_info
 
 
+def _run_config(run_dir: Path) -> dict:
+    import yaml
+
+    return yaml.safe_load((run_dir / ".hydra" / "config.yaml").read_text())
+
+
 def _load(run_dir: Path):
+    """The run's learner and its stream in arrival order (checked against the learner's
+    fingerprints, so AIRL trains on exactly the demonstrations FLAIR saw)."""
     from torchrl_flair.learner import FLAIR
     from torchrl_flair.recipe import load_demonstrations
 
     stream = json.loads((run_dir / "stream.json").read_text())
-    demos = load_demonstrations(stream["path"], env=stream.get("env"))
+    cfg = _run_config(run_dir).get("stream", {})
+    demos = load_demonstrations(
+        stream["path"],
+        env=stream.get("env"),
+        horizon=cfg.get("horizon"),
+        repeats=cfg.get("repeats", 3),
+    )
     order = stream.get("order") or list(range(len(demos)))
-    learner = FLAIR.load(run_dir / "checkpoint.pt", progress=False)
-    return learner, [demos[i] for i in order], stream
+    demos = [demos[i] for i in order]
+    learner = FLAIR.load(run_dir / "checkpoint.pt", progress=False, demonstrations=demos)
+    return learner, demos, stream
 
 
 def airl_on_demo(run_dir: str, index: int, episodes: int, eval_seed: int) -> dict:
@@ -114,14 +130,20 @@ def run_airl(args: argparse.Namespace, n: int, episodes: int, eval_seed: int) ->
 
 
 def flair_rows(run_dir: Path) -> list[dict]:
+    """FLAIR's side per arrival position: the decision's kept KL and episodes, and the run's
+    final evaluation (``metrics.json``, keyed by the set's demonstration index)."""
     from torchrl_flair.report import read_decisions
 
-    metrics = json.loads((run_dir / "metrics.json").read_text())
-    per_demo = {int(r["demo"]): r for r in metrics["per_demo"]}
+    path = run_dir / "metrics.json"
+    metrics = json.loads(path.read_text()) if path.is_file() else {}
+    per_demo = {int(r["demo"]): r for r in metrics.get("per_demo") or []}
+    stream = json.loads((run_dir / "stream.json").read_text())
+    decisions = read_decisions(run_dir / "decisions.jsonl")
+    order = stream.get("order") or list(range(len(decisions)))
     rows = []
-    for j, d in enumerate(read_decisions(run_dir / "decisions.jsonl")):
+    for j, d in enumerate(decisions):
         kept = d["mixture_kl"] if d["kind"] == "mixture" else d["new_strategy_kl"]
-        m = per_demo.get(int(d.get("demo", j)), {})
+        m = per_demo.get(int(order[j]), {})
         rows.append({
             "demo": j, "kind": d["kind"], "decision_kl": kept, "kl_floor": d.get("kl_floor"),
             "return": m.get("return"), "kl": m.get("kl"), "demo_return": m.get("demo_return"),
@@ -161,8 +183,11 @@ def markdown(flair: list[dict], airl: list[dict]) -> str:
 
 
 def summarize(flair: list[dict], airl: list[dict]) -> dict:
+    def finite(x: float | None) -> bool:
+        return x is not None and math.isfinite(x)
+
     def mean(rows: list[dict], key: str) -> float:
-        vals = [r[key] for r in rows if r.get(key) is not None]
+        vals = [r[key] for r in rows if finite(r.get(key))]
         return sum(vals) / len(vals) if vals else math.nan
 
     fe, ae = sum(r["episodes"] for r in flair), sum(r["episodes"] for r in airl)
@@ -170,10 +195,15 @@ def summarize(flair: list[dict], airl: list[dict]) -> dict:
         "strategies": sum(r["kind"] == "new_strategy" for r in flair),
         "flair_episodes": fe,
         "airl_episodes": ae,
-        "fewer": 1.0 - fe / ae,
+        "fewer": 1.0 - fe / ae if ae else math.nan,
         "flair_kl": mean(flair, "decision_kl"),
         "airl_kl": mean(airl, "decision_kl"),
-        "flair_kl_le": sum(f["decision_kl"] <= a["decision_kl"] for f, a in zip(flair, airl)),
+        "flair_kl_le": sum(
+            finite(f["decision_kl"])
+            and finite(a["decision_kl"])
+            and f["decision_kl"] <= a["decision_kl"]
+            for f, a in zip(flair, airl, strict=True)
+        ),
         "flair_eval_kl": mean(flair, "kl"),
         "airl_eval_kl": mean(airl, "kl"),
     }
@@ -189,11 +219,12 @@ def main() -> None:
     args = parser.parse_args()
     run_dir = Path(args.run)
     args.cache = args.cache or str(run_dir / "airl_baseline")
-    import yaml
+    from torchrl_flair.report import read_decisions
 
-    cfg = yaml.safe_load((run_dir / ".hydra" / "config.yaml").read_text())
-    ev = cfg.get("evaluation", {})
-    n = len(json.loads((run_dir / "stream.json").read_text()).get("order") or [])
+    ev = _run_config(run_dir).get("evaluation", {})
+    n = len(read_decisions(run_dir / "decisions.jsonl"))  # what the run has observed so far
+    if n == 0:
+        raise SystemExit(f"{run_dir}: the run has no decisions yet")
     airl = run_airl(args, n, int(ev.get("episodes", 10)), int(ev.get("seed", 0)))
     if args.airl_only:
         return

@@ -89,7 +89,7 @@ def test_an_earlier_mixture_keeps_zero_weight_on_later_strategies(setup):
     anchors3 = [*anchors, demo(torch.rand(500, generator=gen) * 5, lambda o: 0 * o, STD, gen)]
     earlier = [(mixture_demo([0.8, 0.2], gen), torch.tensor([0.5, 0.5]))]  # from M = 2
     fit = joint_mixture_fit(new, three, anchors3, earlier, config=JointFitConfig(steps=20))
-    assert fit.weights.shape == (3,) and float(fit.mixture_weights[0][2]) < 1e-6
+    assert fit.weights.shape == (3,) and float(fit.mixture_weights[0][2]) == 0.0
 
 
 def test_max_mixtures_keeps_the_most_recent(setup):
@@ -118,6 +118,15 @@ def test_one_prototype_needs_no_fit(setup):
         (lambda b, a, e, n: (n, b, a, [(e[0][0], torch.ones(3) / 3)]), "<= 2 weights"),
         (lambda b, a, e, n: (n.set("action", n["action"] * float("nan")), b, a, e), "NaN"),
         (lambda b, a, e, n: (n.exclude("action"), b, a, e), "no 'action' entry"),
+        (
+            lambda b, a, e, n: (
+                n,
+                b,
+                [a[0], a[1].set("action", a[1]["action"].expand(1, -1, 2))],
+                e,
+            ),
+            "an anchor's actions have size 2",
+        ),
     ],
 )
 def test_bad_inputs_are_refused(setup, change, match):

@@ -61,7 +61,7 @@ class FLAIRConfig:
         eval_episodes: rollouts per demonstration for the per-demonstration metrics recorded in
             each :class:`~torchrl_flair.learner.Decision` (``0``: off).
         action_fit_steps: Adam steps of the action fit (``action_fit="weights"``).
-        action_fit: ``"weights"`` (default):
+        action_fit: which action fit ``use_action_fit`` runs. ``"weights"`` (default):
             :func:`~torchrl_flair.mixture.fit_mixture_weights`, the weights under the
             prototypes as they are. ``"joint"``:
             :func:`~torchrl_flair.mixture.joint_mixture_fit`, the weights with copies of the
@@ -72,12 +72,13 @@ class FLAIRConfig:
             The learner's policies are never changed by it.
         joint_fit: the :class:`~torchrl_flair.mixture.JointFitConfig` of the joint fit.
         search_stop_floor: ``None`` (default; Algorithm 1): the search stops as soon as a
-            mixture's KL is at most ε. A number c: it stops at ``min(ε, c × floor)`` instead,
+            mixture's KL is below ε. A number c: it stops below ``min(ε, c × floor)`` instead,
             with the demonstration's own noise floor (one trajectory held out; ε when there is
-            none), so a mixture that meets ε early but is still far from what the data allow
-            is searched further within ``search.max_episodes``. The decision still compares
-            the best KL with ε. (On ``ip_stream`` with the joint fit, one seed accepted a
-            mixture at 3.3× its floor at the first round with ``None``.)
+            none or it is not positive), so a mixture that meets ε early but is still far
+            from what the data allow is searched further within ``search.max_episodes``.
+            The decision still compares the best KL with ε. (On ``ip_stream`` with the joint
+            fit, one seed accepted a mixture at 3.3× its floor at the first round with
+            ``None``.)
 
     Examples:
         >>> from torchrl_flair.learner import FLAIRConfig

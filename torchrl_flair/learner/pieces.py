@@ -16,6 +16,7 @@ from tensordict import TensorDictBase
 from torch import nn
 
 from torchrl_flair.learner.phases import Candidate
+from torchrl_flair.mixture.joint_fit import JointFit
 from torchrl_flair.mixture.strategies import (
     GaussianProcessStrategy,
     LikelihoodStrategy,
@@ -110,7 +111,9 @@ class _Pieces:
             policy: a prototype of the learner's bank class (``obs -> (loc, scale)``).
 
         Keyword Args:
-            seed: seeds the rollouts (same seed, same KL).
+            seed: seeds the rollouts (same seed, same KL). The learner scores the candidate of
+                demonstration i with ``self._seed_for(i, STREAM_SCORE)``; pass that seed to
+                reproduce its number exactly.
 
         Returns:
             The KL estimate (nats).
@@ -163,7 +166,7 @@ class _Pieces:
             )
         return search, fit
 
-    def _joint_fit(self, demonstration: TensorDictBase, index: int):
+    def _joint_fit(self, demonstration: TensorDictBase, index: int) -> JointFit:
         """:func:`~torchrl_flair.mixture.joint_mixture_fit` on every demonstration so far: each
         strategy's own demonstration as its anchor, the mixture ones with their rows."""
         from torchrl_flair.mixture.joint_fit import joint_mixture_fit

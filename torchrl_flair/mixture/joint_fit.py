@@ -24,9 +24,13 @@ It is an EM-like refinement of the reference's action rule, not part of the pape
 are discarded (the learner's policies are never changed), only the new weights are returned,
 and the KL search still decides from there with the real prototypes' rollouts.
 
-Cost: ``steps`` Adam steps on minibatches of ``batch`` states per demonstration, over at most
-``max_mixtures`` earlier mixture demonstrations (the most recent), so the cost per new
-demonstration does not grow with the stream.
+Cost: ``steps`` Adam steps on minibatches of ``batch`` states per demonstration, over the M
+anchors and at most ``max_mixtures`` earlier mixture demonstrations (the most recent), each
+minibatch through all M prototypes: it grows with the number of strategies (about M² per step)
+but not with the number of demonstrations seen. The log-likelihood it reports is under the
+refined copies (not comparable with :func:`~torchrl_flair.mixture.fit_mixture_weights`'). For
+the first mixture demonstration there are no earlier mixtures and only the anchors constrain
+the copies; on ``ip_stream`` that case was still within L1 0.1 of the truth.
 """
 
 from __future__ import annotations
@@ -193,6 +197,8 @@ def joint_mixture_fit(
     if not isinstance(cfg, JointFitConfig):
         raise TypeError(f"config must be a JointFitConfig, got {type(cfg).__name__}")
     m = bank.num_prototypes
+    if m == 0:
+        raise ValueError("joint_mixture_fit needs a bank with at least one prototype")
     if len(anchors) != m:
         raise ValueError(f"joint_mixture_fit needs one anchor demonstration per prototype "
                          f"({m}), got {len(anchors)}")  # fmt: skip
@@ -209,6 +215,12 @@ def joint_mixture_fit(
         start = float(action_sum_log_prob(act, loc, scale, uniform).mean())
     mixtures = list(mixtures)[len(mixtures) - cfg.max_mixtures :] if cfg.max_mixtures else []
     groups = [(o, a, torch.zeros(m)) for o, a in (_demo_pairs(d) for d, _ in mixtures)]
+    anchor_pairs = [_demo_pairs(d) for d in anchors]
+    for what, pairs in (("an anchor", anchor_pairs), ("an earlier mixture", groups)):
+        for pair in pairs:
+            if pair[1].shape[-1] != act.shape[-1]:
+                raise ValueError(f"{what}'s actions have size {pair[1].shape[-1]}, the "
+                                 f"prototypes' {act.shape[-1]}")  # fmt: skip
     for (_, row), (_, _, logits) in zip(mixtures, groups, strict=True):
         row = torch.as_tensor(row, dtype=torch.float32).reshape(-1)
         on_simplex = bool((row >= 0).all()) and math.isclose(float(row.sum()), 1.0, abs_tol=1e-3)
@@ -219,7 +231,6 @@ def joint_mixture_fit(
         logits[: row.numel()] = row.clamp(min=1e-3).log()
         logits[row.numel() :] = _MASKED
     groups.append((obs, act, torch.zeros(m)))
-    anchor_pairs = [_demo_pairs(d) for d in anchors]
     if m == 1:
         return JointFit(torch.ones(1), [torch.ones(1) for _ in mixtures], start, start, 0)
     copy_bank = copy.deepcopy(bank)
