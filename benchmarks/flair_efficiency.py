@@ -1,7 +1,8 @@
 """Episodes to model a demonstration: FLAIR's mixture against AIRL trained on it (paper Q5).
 
-For every demonstration a finished FLAIR run explained by a mixture, AIRL (the run's own AIRL
-config and seed rule) is trained from scratch on that demonstration and scored every
+For every demonstration a finished FLAIR run explained by a mixture without training an AIRL
+candidate (its KL met ε), AIRL (the run's own AIRL config and seed rule) is trained from
+scratch on that demonstration and scored every
 ``--every`` iterations with the learner's own candidate protocol
 (:meth:`FLAIR.score_policy <torchrl_flair.learner.FLAIR>`: ``search.mix_repeats`` rollouts of T
 steps pooled, the search's k-NN KL). The first evaluation whose KL is at most the mixture's KL
@@ -62,7 +63,13 @@ def run(args: argparse.Namespace) -> dict:
     demos = load_demonstrations(stream["path"], env=stream.get("env"))
     learner = FLAIR.load(run_dir / "checkpoint.pt", progress=False)
     rows = []
-    mixtures = [d for d in read_decisions(run_dir / "decisions.jsonl") if d["kind"] == "mixture"]
+    # the mixtures FLAIR accepted without training a candidate (KL <= ε): where a candidate was
+    # trained and lost (a failed AIRL run), FLAIR paid the AIRL episodes itself
+    mixtures = [
+        d
+        for d in read_decisions(run_dir / "decisions.jsonl")
+        if d["kind"] == "mixture" and not (d.get("episodes") or {}).get("airl")
+    ]
     for n, d in enumerate(mixtures):
         demo = demos[int(d["demo"])]
         flair_eps = int(sum((d.get("episodes") or {}).get(p, 0) for p in ("fit", "search")))
