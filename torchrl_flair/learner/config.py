@@ -68,7 +68,9 @@ class FLAIRConfig:
             prototypes refined on every demonstration so far (their own ones as anchors, the
             earlier mixtures with their rows) — it corrects the prototypes' extrapolation to
             the states between their own demonstrations (on ``ip_stream`` the worst mixture
-            weight L1 0.37 → 0.16, ``benchmarks/RESULTS.md``) at ~10 CPU s per demonstration.
+            weight L1 0.37 → 0.15, ``benchmarks/RESULTS.md``) at 14–45 CPU s per demonstration
+            (it grows with the strategies and the earlier mixtures, up to
+            ``joint_fit.max_mixtures``), against ~1 s for ``"weights"``.
             The learner's policies are never changed by it.
         joint_fit: the :class:`~torchrl_flair.mixture.JointFitConfig` of the joint fit.
         search_stop_floor: ``None`` (default; Algorithm 1): the search stops as soon as a
