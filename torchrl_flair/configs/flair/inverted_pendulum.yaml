@@ -31,7 +31,7 @@ flair:
   checkpoint_every: 10
   eval_episodes: 0     # per-decision evaluation rollouts (0: off; the run evaluates at the end)
   action_fit_steps: 1500
-  action_fit: joint   # refine prototype copies with the weights: ip_stream worst L1 0.37 -> 0.16
+  action_fit: joint   # refine prototype copies with the weights: ip_stream worst L1 0.37 -> 0.15
   joint_fit:          # torchrl_flair.mixture.JointFitConfig
     steps: 1500
     lr: 0.0003
