@@ -104,6 +104,26 @@ def _demo_pairs(demonstration: TensorDictBase) -> tuple[Tensor, Tensor]:
     return obs, act
 
 
+def _bank_on_demo(
+    demonstration: TensorDictBase, bank: PolicyBank
+) -> tuple[Tensor, Tensor, Tensor, Tensor, float]:
+    """``(obs, act, loc, scale, uniform mean log-likelihood)``: the demonstration's checked
+    pairs, the bank evaluated on its states (no grad) and the action rule's mean per-step
+    log-likelihood at the uniform mixture (the fits' start)."""
+    obs, act = _demo_pairs(demonstration)
+    with torch.no_grad():
+        loc, scale = bank(obs)
+    if loc.shape[-1] != act.shape[-1]:
+        raise ValueError(
+            f"the demonstration's actions have size {act.shape[-1]} but the bank's prototypes "
+            f"act in {loc.shape[-1]} dims"
+        )
+    m = loc.shape[-2]
+    with torch.no_grad():
+        start = float(action_sum_log_prob(act, loc, scale, torch.full((m,), 1.0 / m)).mean())
+    return obs, act, loc, scale, start
+
+
 def fit_mixture_weights(
     demonstration: TensorDictBase,
     bank: PolicyBank,
@@ -156,18 +176,8 @@ def fit_mixture_weights(
         raise ValueError(f"steps must be an int >= 1, got {steps!r}")
     if not (isinstance(lr, (int, float)) and math.isfinite(lr) and lr > 0):
         raise ValueError(f"lr must be a finite number > 0, got {lr!r}")
-    obs, act = _demo_pairs(demonstration)
-    with torch.no_grad():
-        loc, scale = bank(obs)
-    if loc.shape[-1] != act.shape[-1]:
-        raise ValueError(
-            f"the demonstration's actions have size {act.shape[-1]} but the bank's prototypes "
-            f"act in {loc.shape[-1]} dims"
-        )
+    _, act, loc, scale, start = _bank_on_demo(demonstration, bank)
     m = loc.shape[-2]
-    uniform = torch.full((m,), 1.0 / m)
-    with torch.no_grad():
-        start = float(action_sum_log_prob(act, loc, scale, uniform).mean())
     if m == 1:
         return ActionFit(torch.ones(1), start, start, 0)
     logits = torch.zeros(m, requires_grad=True)

@@ -45,7 +45,7 @@ import torch
 from tensordict import TensorDictBase
 from torch import Tensor
 
-from torchrl_flair.mixture.action_fit import _demo_pairs, action_sum_log_prob
+from torchrl_flair.mixture.action_fit import _bank_on_demo, _demo_pairs, action_sum_log_prob
 from torchrl_flair.modules.likelihood import _gaussian_log_prob
 
 if TYPE_CHECKING:
@@ -202,17 +202,7 @@ def joint_mixture_fit(
     if len(anchors) != m:
         raise ValueError(f"joint_mixture_fit needs one anchor demonstration per prototype "
                          f"({m}), got {len(anchors)}")  # fmt: skip
-    obs, act = _demo_pairs(demonstration)
-    with torch.no_grad():
-        loc, scale = bank(obs)
-    if loc.shape[-1] != act.shape[-1]:
-        raise ValueError(
-            f"the demonstration's actions have size {act.shape[-1]} but the bank's prototypes "
-            f"act in {loc.shape[-1]} dims"
-        )
-    uniform = torch.full((m,), 1.0 / m)
-    with torch.no_grad():
-        start = float(action_sum_log_prob(act, loc, scale, uniform).mean())
+    obs, act, _, _, start = _bank_on_demo(demonstration, bank)
     mixtures = list(mixtures)[len(mixtures) - cfg.max_mixtures :] if cfg.max_mixtures else []
     groups = [(o, a, torch.zeros(m)) for o, a in (_demo_pairs(d) for d, _ in mixtures)]
     anchor_pairs = [_demo_pairs(d) for d in anchors]
