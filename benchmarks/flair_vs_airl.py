@@ -218,6 +218,10 @@ def main() -> None:
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
     run_dir = Path(args.run)
+    missing = [n for n in ("stream.json", "decisions.jsonl", "checkpoint.pt", ".hydra/config.yaml")
+               if not (run_dir / n).is_file()]  # fmt: skip
+    if missing:
+        raise SystemExit(f"{run_dir} is not a FLAIR run folder (missing {', '.join(missing)})")
     args.cache = args.cache or str(run_dir / "airl_baseline")
     from torchrl_flair.report import read_decisions
 
